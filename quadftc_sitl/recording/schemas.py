@@ -1,0 +1,197 @@
+"""JSON Schemas for MAVLink messages, and message -> JSON conversion.
+
+Schemas are generated from pymavlink's ``dialects.v20.common`` message classes
+(``fieldnames``, ``fieldtypes``, ``array_lengths``, ``fieldenums_by_name``,
+``fieldunits_by_name``), so they always match the pymavlink the decoder uses.
+
+Conventions (JSON Schema draft 2020-12, Foxglove-compatible):
+
+* one object per message; properties in XML field order, all required, no
+  additional properties; the MAVLink header (sysid, compid, seq) is *not* in
+  the JSON, it stays in the raw frame;
+* integer fields (enums and bitmasks too, they are plain ints) are
+  ``integer`` with the C type's min/max;
+* ``float``/``double`` fields are ``number`` or ``null``: JSON has no NaN or
+  infinity, so :func:`message_to_json` writes those as ``null`` (MAVLink uses
+  NaN for "not set", so this happens in normal traffic);
+* ``char[N]`` fields are strings (trailing NULs stripped, decoded as UTF-8
+  with replacement characters; the raw frame keeps the exact bytes);
+* other arrays are JSON arrays of exactly N items;
+* ``title`` is ``mavlink.common.<MSGNAME>``; enum names and units are put in
+  each field's ``description``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+from typing import Any, Callable
+
+from pymavlink.dialects.v20 import common as mavlink_dialect
+
+__all__ = [
+    "DIALECT_NAME",
+    "message_class",
+    "message_schema",
+    "message_schema_bytes",
+    "message_to_json",
+    "schema_name",
+]
+
+DIALECT_NAME = "common"
+JSON_SCHEMA_DRAFT = "https://json-schema.org/draft/2020-12/schema"
+
+_INT_RANGES = {
+    "int8_t": (-(2**7), 2**7 - 1),
+    "uint8_t": (0, 2**8 - 1),
+    "int16_t": (-(2**15), 2**15 - 1),
+    "uint16_t": (0, 2**16 - 1),
+    "int32_t": (-(2**31), 2**31 - 1),
+    "uint32_t": (0, 2**32 - 1),
+    "int64_t": (-(2**63), 2**63 - 1),
+    "uint64_t": (0, 2**64 - 1),
+}
+_FLOAT_TYPES = {"float", "double"}
+
+_BY_NAME = {cls.msgname: cls for cls in mavlink_dialect.mavlink_map.values()}
+
+
+def _base_type(fieldtype: str) -> str:
+    # pymavlink has used decorated types such as "uint8_t_mavlink_version";
+    # the C type is the prefix.
+    for t in ("uint64_t", "int64_t", "uint32_t", "int32_t", "uint16_t", "int16_t", "uint8_t", "int8_t"):
+        if fieldtype.startswith(t):
+            return t
+    return fieldtype
+
+
+def _fields(cls: type) -> list[tuple[str, str, int]]:
+    """(name, C type, array length or 0) in XML order.
+
+    pymavlink lists ``fieldtypes`` in ``fieldnames`` (XML) order but
+    ``array_lengths`` in ``ordered_fieldnames`` (wire) order.
+    """
+    alen = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    return [(n, t, alen.get(n, 0)) for n, t in zip(cls.fieldnames, cls.fieldtypes)]
+
+
+def message_class(msg_or_name: Any) -> type:
+    """pymavlink class for a message name ("ATTITUDE"), id (30), class or instance."""
+    if isinstance(msg_or_name, str):
+        try:
+            return _BY_NAME[msg_or_name]
+        except KeyError:
+            raise KeyError(f"unknown MAVLink message {msg_or_name!r} in dialect {DIALECT_NAME}") from None
+    if isinstance(msg_or_name, int):
+        return mavlink_dialect.mavlink_map[msg_or_name]
+    if isinstance(msg_or_name, type):
+        return msg_or_name
+    return type(msg_or_name)
+
+
+def schema_name(msg_or_name: Any) -> str:
+    return f"mavlink.{DIALECT_NAME}.{message_class(msg_or_name).msgname}"
+
+
+@lru_cache(maxsize=None)
+def _schema_for_class(cls: type) -> dict:
+    props: dict[str, dict] = {}
+    for name, ftype, alen in _fields(cls):
+        base = _base_type(ftype)
+        desc = [f"MAVLink {ftype}" + (f"[{alen}]" if alen else "")]
+        if name in cls.fieldenums_by_name:
+            desc.append(f"enum {cls.fieldenums_by_name[name]}")
+        if name in cls.fieldunits_by_name:
+            desc.append(f"unit {cls.fieldunits_by_name[name]}")
+        if base == "char":
+            prop: dict[str, Any] = {"type": "string", "maxLength": max(alen, 1)}
+        else:
+            if base in _FLOAT_TYPES:
+                item: dict[str, Any] = {"type": ["number", "null"]}
+            elif base in _INT_RANGES:
+                lo, hi = _INT_RANGES[base]
+                item = {"type": "integer", "minimum": lo, "maximum": hi}
+            else:  # not seen in common.xml; stay permissive rather than fail
+                item = {}
+            if alen:
+                prop = {"type": "array", "items": item, "minItems": alen, "maxItems": alen}
+            else:
+                prop = item
+        prop["description"] = ", ".join(desc)
+        props[name] = prop
+    return {
+        "$schema": JSON_SCHEMA_DRAFT,
+        "title": schema_name(cls),
+        "description": f"MAVLink message {cls.msgname} (id {cls.id}), decoded by pymavlink",
+        "type": "object",
+        "properties": props,
+        "required": list(cls.fieldnames),
+        "additionalProperties": False,
+    }
+
+
+def message_schema(msg_or_name: Any) -> dict:
+    """JSON Schema (a dict; cached: do not mutate) for a MAVLink message type."""
+    return _schema_for_class(message_class(msg_or_name))
+
+
+@lru_cache(maxsize=None)
+def _schema_bytes_for_class(cls: type) -> bytes:
+    return json.dumps(_schema_for_class(cls), separators=(",", ":")).encode()
+
+
+def message_schema_bytes(msg_or_name: Any) -> bytes:
+    """The schema serialised once, for MCAP Schema records."""
+    return _schema_bytes_for_class(message_class(msg_or_name))
+
+
+# --- message -> JSON ------------------------------------------------------
+# Per message class we precompute one converter per field so the hot path
+# (thousands of messages per second) does no type dispatch on field types.
+
+
+def _conv_float(v: Any) -> Any:
+    return v if math.isfinite(v) else None
+
+
+def _conv_float_list(v: Any) -> Any:
+    isfinite = math.isfinite
+    return [x if isfinite(x) else None for x in v]
+
+
+def _conv_str(v: Any) -> Any:
+    if isinstance(v, (bytes, bytearray)):
+        return bytes(v).rstrip(b"\x00").decode("utf-8", errors="replace")
+    return str(v)
+
+
+def _conv_list(v: Any) -> Any:
+    return list(v)
+
+
+@lru_cache(maxsize=None)
+def _converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any] | None], ...]:
+    out = []
+    for name, ftype, alen in _fields(cls):
+        base = _base_type(ftype)
+        if base == "char":
+            conv: Callable[[Any], Any] | None = _conv_str
+        elif base in _FLOAT_TYPES:
+            conv = _conv_float_list if alen else _conv_float
+        elif alen:
+            conv = _conv_list
+        else:
+            conv = None  # plain int, already JSON-safe
+        out.append((name, conv))
+    return tuple(out)
+
+
+def message_to_json(msg: Any) -> dict:
+    """JSON-safe dict of a decoded pymavlink message; validates against
+    :func:`message_schema` of its type."""
+    d = {}
+    for name, conv in _converters(type(msg)):
+        v = getattr(msg, name)
+        d[name] = v if conv is None else conv(v)
+    return d
