@@ -1,0 +1,111 @@
+"""Faults and uncertainty in the plant, never shown to the controller (passive FTC).
+
+Per-motor loss of effectiveness ``loss_i`` in [0, 1] (0 healthy, 1 motor off): the rotor produces
+``(1 - loss_i) u_i`` of what it is commanded (READING.md, "Plant"). Disturbances are the
+angular accelerations d_k of Eq. 10 (Eq. 8's ζ4..ζ6), constant or sinusoidal.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+class FaultValueError(ValueError):
+    """A fault request outside what the model allows (unknown motor, loss outside [0, 1])."""
+
+
+N_MOTORS = 4
+
+
+def check_fault(motor: int, loss: float) -> None:
+    """Refuse a fault before it touches anything. ``motor`` is 1..4, or 0 for all motors."""
+    if isinstance(motor, bool) or not isinstance(motor, int) or not 0 <= motor <= N_MOTORS:
+        raise FaultValueError(f"motor must be 1..{N_MOTORS} (or 0 for all), got {motor!r}")
+    if not isinstance(loss, (int, float)) or not math.isfinite(loss) or not 0.0 <= loss <= 1.0:
+        raise FaultValueError(f"loss must be a number in [0, 1], got {loss!r}")
+
+
+class FaultState:
+    """The current loss of effectiveness of each motor."""
+
+    def __init__(self, n: int = N_MOTORS):
+        self.loss = [0.0] * n
+
+    def set(self, motor: int, loss: float) -> None:
+        """Set motor ``motor`` (1-based; 0 = every motor) to ``loss``; 0 clears it."""
+        check_fault(motor, loss)
+        targets = range(len(self.loss)) if motor == 0 else (motor - 1,)
+        for i in targets:
+            self.loss[i] = float(loss)
+
+    def clear(self, motor: int = 0) -> None:
+        self.set(motor, 0.0)
+
+    def apply(self, u) -> list[float]:
+        """What the rotors really make of the (already saturated) commands ``u``."""
+        return [ui * (1.0 - li) for ui, li in zip(u, self.loss)]
+
+    def snapshot(self) -> tuple[float, ...]:
+        return tuple(self.loss)
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """At simulated time ``t_s``, set ``motor`` (1..4, 0 = all) to ``loss``."""
+    t_s: float
+    motor: int
+    loss: float
+
+
+@dataclass(frozen=True)
+class FaultSchedule:
+    """A time-ordered list of fault events (a scenario's ``[[fault]]`` tables, expanded).
+
+    An event takes effect on the first step whose start time is at or after ``t_s``.
+    """
+    events: tuple[FaultEvent, ...] = ()
+
+    def __post_init__(self):
+        for e in self.events:
+            check_fault(e.motor, e.loss)
+        object.__setattr__(self, "events", tuple(sorted(self.events, key=lambda e: e.t_s)))
+
+    def losses_at(self, t_s: float, n: int = N_MOTORS) -> tuple[float, ...]:
+        """The per-motor loss in force at ``t_s`` (for checks and plots)."""
+        st = FaultState(n)
+        for e in self.events:
+            if e.t_s <= t_s + 1e-12:
+                st.set(e.motor, e.loss)
+        return st.snapshot()
+
+    def onsets(self) -> list[float]:
+        """Times at which some motor's loss changes (fault on or off): the comparison's marks."""
+        out, prev = [], None
+        for e in self.events:
+            cur = self.losses_at(e.t_s)
+            if cur != prev and (prev is not None or any(cur)):
+                if not out or out[-1] != e.t_s:
+                    out.append(e.t_s)
+            prev = cur
+        return out
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """d_k(t) = offset_k + amplitude_k sin(2π f t + phase_k), in rad/s² on roll, pitch, yaw."""
+    offset_rad_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    amplitude_rad_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frequency_hz: float = 0.0
+    phase_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    _zero: tuple = field(default=(0.0,) * 6, repr=False, compare=False)
+
+    def zeta(self, t_s: float) -> tuple[float, ...]:
+        """ζ1..ζ6 of Eq. 8 (translational terms zero)."""
+        if not any(self.amplitude_rad_s2):
+            if not any(self.offset_rad_s2):
+                return self._zero
+            return (0.0, 0.0, 0.0) + tuple(self.offset_rad_s2)
+        w = 2 * math.pi * self.frequency_hz * t_s
+        return (0.0, 0.0, 0.0) + tuple(o + a * math.sin(w + ph) for o, a, ph in
+                                       zip(self.offset_rad_s2, self.amplitude_rad_s2,
+                                           self.phase_rad))

@@ -1,0 +1,110 @@
+"""In-process flight: plant and flight controller in one loop, no network.
+
+Each step k (t = k dt): fault events due by t take effect; the plant's state goes through the
+wire model (``wire.encode_state`` / ``decode_state``, what HIL_STATE_QUATERNION carries); the
+flight controller answers motor commands, which go through ``wire.encode_motors`` /
+``decode_motors`` (what HIL_ACTUATOR_CONTROLS carries); the plant integrates one step. The
+two-process SITL does exactly this over UDP, so both give the same trajectory.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import AxisModel, make_law
+from ..controllers.flight import FlightController
+from ..scenario import Scenario
+from .plant import Plant
+from .vehicle import Mixer
+from .wire import decode_motors, decode_state, encode_motors, encode_state
+
+
+@dataclass
+class FlightLog:
+    """A flight as arrays (one row per step): what the comparison, figures and tests read."""
+    law: str
+    scenario: str
+    t: np.ndarray
+    attitude: np.ndarray        # (n, 3) rad, paper frame
+    reference: np.ndarray       # (n, 3)
+    error: np.ndarray           # (n, 3) wrapped
+    motors: np.ndarray          # (n, 4) commanded (as the plant received them)
+    losses: np.ndarray          # (n, 4) in force
+    internals: dict[str, np.ndarray] = field(default_factory=dict)   # name -> (n, 3)
+    fault_times: list[float] = field(default_factory=list)
+    extra: dict = field(default_factory=dict)
+
+
+class FlightRecorderArrays:
+    """Collects per-step rows; shared by the in-process loop and the SITL vehicle/controller."""
+
+    def __init__(self):
+        self.t, self.att, self.ref, self.err, self.u, self.loss = [], [], [], [], [], []
+        self.internals: dict[str, list] = {}
+
+    def add(self, t, att, ref, err, u, loss, internals):
+        self.t.append(t)
+        self.att.append(att)
+        self.ref.append(ref)
+        self.err.append(err)
+        self.u.append(u)
+        self.loss.append(loss)
+        for k, v in internals.items():
+            self.internals.setdefault(k, []).append(v)
+
+    def finish(self, law: str, scenario: Scenario) -> FlightLog:
+        return FlightLog(law, scenario.name, np.array(self.t), np.array(self.att),
+                         np.array(self.ref), np.array(self.err), np.array(self.u),
+                         np.array(self.loss),
+                         {k: np.array(v) for k, v in self.internals.items()},
+                         scenario.faults.onsets())
+
+
+def wrap_err(att, ref):
+    from ..controllers.base import wrap_pi
+    return (att[0] - ref[0], att[1] - ref[1], wrap_pi(att[2] - ref[2]))
+
+
+def build_controller(scenario: Scenario, law: str, preset: str = "tuned",
+                     **overrides) -> FlightController:
+    """The controller side: a law on the *nominal* model (the controller does not know faults
+    or the inertia mismatch), the shared altitude hold and the mixer."""
+    v = scenario.vehicle
+    model = AxisModel(v.inertia_kg_m2, v.drag[3:])
+    lim = Mixer(v).torque_limit
+    attitude_law = make_law(law, model, scenario.dt_s, preset, torque_limit=lim, **overrides)
+    return FlightController(attitude_law, v, scenario.reference)
+
+
+def build_plant(scenario: Scenario) -> Plant:
+    return Plant(scenario.plant_vehicle(), scenario.dt_s, scenario.disturbance,
+                 scenario.initial_attitude_rad, scenario.reference.altitude_m)
+
+
+def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | None = None,
+             progress=None, **overrides) -> FlightLog:
+    """Fly ``scenario`` with ``law`` in process. ``steps`` shortens the flight (tests)."""
+    fc = build_controller(scenario, law, preset, **overrides)
+    plant = build_plant(scenario)
+    v = scenario.vehicle
+    n = scenario.steps if steps is None else min(steps, scenario.steps)
+    events = list(scenario.faults.events)
+    ei = 0
+    rec = FlightRecorderArrays()
+    for k in range(n):
+        t = k * scenario.dt_s
+        while ei < len(events) and events[ei].t_s <= t + 1e-9:
+            plant.faults.set(events[ei].motor, events[ei].loss)
+            ei += 1
+        hil = encode_state(plant.time_usec, plant.state, plant.specific_force_z())
+        obs = decode_state(hil)
+        u = fc.update(obs)
+        u_wire = decode_motors(encode_motors(u, v.u_min, v.u_max), v.u_min, v.u_max)
+        st = fc.last
+        rec.add(t, obs.attitude, st.reference, wrap_err(obs.attitude, st.reference), u_wire,
+                plant.faults.snapshot(), fc.law.internals())
+        plant.step(u_wire)
+        if progress is not None and k % 5000 == 0:
+            progress(k, n)
+    return rec.finish(law, scenario)

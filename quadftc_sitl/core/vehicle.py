@@ -1,0 +1,137 @@
+"""The vehicle: Table 1 parameters, motor geometry, and the mixer of Eq. 7 derived from it.
+
+The body frame is the paper's: x forward, y left, z up (FLU), Euler angles φ, θ, ψ (ZYX).
+A rotor at (x_i, y_i) with thrust ``K_th u_i`` along +z gives roll torque ``y_i K_th u_i`` and
+pitch torque ``-x_i K_th u_i`` (r × F); a rotor spinning clockwise seen from above pushes the
+body counter-clockwise, so its yaw torque is ``+K_d u_i`` (and ``-K_d u_i`` for counter-clockwise).
+The 4×4 mixer ``[U_T, U_φ, U_θ, U_ψ] = A u`` (Eq. 7) and its inverse both come from that one
+description, never typed in twice.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ConfigError, load_toml
+
+
+@dataclass(frozen=True)
+class Motor:
+    id: int
+    x_m: float
+    y_m: float
+    spin: str  # "cw" or "ccw", seen from above
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    name: str
+    mass_kg: float
+    gravity_m_s2: float
+    inertia_kg_m2: tuple[float, float, float]      # I1, I2, I3
+    rotor_inertia_kg_m2: float
+    arm_length_m: float
+    thrust_coefficient: float                      # K_th
+    drag_coefficient: float                        # K_d
+    u_min: float
+    u_max: float
+    drag: tuple[float, float, float, float, float, float]  # K1..K6
+    motors: tuple[Motor, ...]
+    source: str = ""                               # file text, kept for the flight record
+
+    # -- Eq. 7 ---------------------------------------------------------------------------
+    def mixer_matrix(self) -> np.ndarray:
+        """A with [U_T, U_φ, U_θ, U_ψ]ᵀ = A u (Eq. 7), derived from motor positions and spins."""
+        kth, kd = self.thrust_coefficient, self.drag_coefficient
+        cols = []
+        for m in self.motors:
+            yaw = kd if m.spin == "cw" else -kd
+            cols.append([kth, m.y_m * kth, -m.x_m * kth, yaw])
+        return np.array(cols, dtype=float).T
+
+    @property
+    def hover_u(self) -> float:
+        return self.mass_kg * self.gravity_m_s2 / (len(self.motors) * self.thrust_coefficient)
+
+    def with_inertia_scale(self, scale: float) -> "Vehicle":
+        """The same vehicle with every moment of inertia multiplied by ``scale`` (model mismatch)."""
+        i1, i2, i3 = self.inertia_kg_m2
+        return replace(self, inertia_kg_m2=(i1 * scale, i2 * scale, i3 * scale))
+
+
+class Mixer:
+    """Eq. 7 and its inverse as plain-float code (this runs every step, at 1 kHz)."""
+
+    def __init__(self, vehicle: Vehicle):
+        a = vehicle.mixer_matrix()
+        if abs(np.linalg.det(a)) < 1e-12:
+            raise ConfigError(f"vehicle {vehicle.name}: motor geometry gives a singular mixer")
+        self.A = tuple(tuple(float(v) for v in row) for row in a)
+        self.A_inv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(a))
+        self.u_min, self.u_max = vehicle.u_min, vehicle.u_max
+        # Largest torque magnitude each axis can make inside the motor range: a bound on commands.
+        span = self.u_max - self.u_min
+        self.torque_limit = tuple(sum(abs(c) for c in self.A[k]) * span / 2 for k in (1, 2, 3))
+
+    def forward(self, u) -> tuple[float, float, float, float]:
+        """Motor commands u_1..u_4 -> (U_T, U_φ, U_θ, U_ψ)."""
+        u1, u2, u3, u4 = u
+        return tuple(r[0] * u1 + r[1] * u2 + r[2] * u3 + r[3] * u4 for r in self.A)
+
+    def inverse(self, wrench) -> tuple[float, float, float, float]:
+        """(U_T, U_φ, U_θ, U_ψ) -> motor commands u_1..u_4, not yet saturated."""
+        a, b, c, d = wrench
+        return tuple(r[0] * a + r[1] * b + r[2] * c + r[3] * d for r in self.A_inv)
+
+    def saturate(self, u) -> tuple[float, float, float, float]:
+        lo, hi = self.u_min, self.u_max
+        return tuple(lo if v < lo else hi if v > hi else v for v in u)
+
+
+def load_vehicle(path: str | Path) -> Vehicle:
+    """Read and validate a vehicle TOML file (see ``vehicles/nguyen2020.toml``)."""
+    t, text = load_toml(path)
+    name = t.string("name")
+    mass = t.table("mass")
+    inertia = t.table("inertia")
+    rotor = t.table("rotor")
+    drag = t.table("drag")
+    v = dict(
+        name=name,
+        mass_kg=mass.number("mass_kg", lo=0, lo_open=True),
+        gravity_m_s2=mass.number("gravity_m_s2", 9.81, lo=0, lo_open=True),
+        inertia_kg_m2=(inertia.number("ixx_kg_m2", lo=0, lo_open=True),
+                       inertia.number("iyy_kg_m2", lo=0, lo_open=True),
+                       inertia.number("izz_kg_m2", lo=0, lo_open=True)),
+        rotor_inertia_kg_m2=inertia.number("rotor_inertia_kg_m2", 0.0, lo=0),
+        arm_length_m=rotor.number("arm_length_m", lo=0, lo_open=True),
+        thrust_coefficient=rotor.number("thrust_coefficient", lo=0, lo_open=True),
+        drag_coefficient=rotor.number("drag_coefficient", lo=0, lo_open=True),
+        u_min=rotor.number("u_min", 0.0, lo=0),
+        u_max=rotor.number("u_max", lo=0, lo_open=True),
+        drag=tuple(drag.number(k, 0.0, lo=0) for k in
+                   ("k1_N_s_m", "k2_N_s_m", "k3_N_s_m",
+                    "k4_N_m_s_rad", "k5_N_m_s_rad", "k6_N_m_s_rad")),
+    )
+    for sub in (mass, inertia, rotor, drag):
+        sub.done()
+    motors = []
+    for mt in t.tables("motor"):
+        motors.append(Motor(id=mt.integer("id", lo=1, hi=4), x_m=mt.number("x_m"),
+                            y_m=mt.number("y_m"), spin=mt.string("spin", choices=("cw", "ccw"))))
+        mt.done()
+    t.done()
+    if sorted(m.id for m in motors) != [1, 2, 3, 4]:
+        raise ConfigError(f"{path}: key 'motor': needs exactly four motors with ids 1, 2, 3, 4 "
+                          f"(got {[m.id for m in motors]})")
+    if v["u_max"] <= v["u_min"]:
+        raise ConfigError(f"{path}: key 'rotor.u_max': must be greater than rotor.u_min")
+    motors.sort(key=lambda m: m.id)
+    veh = Vehicle(motors=tuple(motors), source=text, **v)
+    Mixer(veh)  # refuse a singular geometry here, where the file is named
+    return veh
+
+
+DEFAULT_VEHICLE = Path(__file__).resolve().parents[2] / "vehicles" / "nguyen2020.toml"
