@@ -35,6 +35,7 @@ from mcap.reader import make_reader
 from mcap.records import (
     Attachment,
     Channel,
+    Chunk,
     DataEnd,
     Footer,
     Header,
@@ -42,7 +43,7 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from .recorder import RAW_ENCODING
@@ -143,9 +144,6 @@ class _Stream:
         # emit_chunks: we break chunks up ourselves so a broken chunk is
         # dropped whole, and validate chunk CRCs so corruption is noticed.
         records = StreamReader(self._f, emit_chunks=True, validate_crcs=True, record_size_limit=1 << 31).records
-        from mcap.stream_reader import breakup_chunk
-        from mcap.records import Chunk
-
         while True:
             try:
                 rec = next(records)
@@ -200,6 +198,7 @@ def _check_footer(f: Any, size: int) -> tuple[bool, str | None]:
 
 
 def _result_from_summary(p: str, f: Any) -> CheckResult:
+    f.seek(0)
     reader = make_reader(f)
     header = reader.get_header()
     summary = reader.get_summary()
@@ -289,7 +288,8 @@ def check(path: str | os.PathLike, *, require_complete: bool = True) -> CheckRes
                 res = _result_from_summary(p, f)
             else:
                 res = _result_from_stream(p, f)
-                res.error = why if res.error in (None, "no summary/footer") else f"{why}; {res.error}"
+                # the stream's reason is the more precise one when there is one
+                res.error = why if res.error in (None, "no summary/footer") else res.error
         except (McapError, struct.error, ValueError, UnicodeDecodeError) as exc:
             raise LogError(f"{p}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
     if res.message_count == 0:
@@ -372,6 +372,9 @@ def recover(path: str | os.PathLike, out: str | os.PathLike) -> CheckResult:
             },
         )
         writer.finish()
+    if n_msgs == 0:
+        os.unlink(o)
+        raise LogError(f"{p}: nothing recoverable, no message survived ({stream.error or 'clean end'})")
     return check(o)
 
 
