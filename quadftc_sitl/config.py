@@ -79,6 +79,8 @@ class Table:
         v = self.raw(key, default)
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             v = [v] * n
+        elif isinstance(v, tuple):  # a default given in code
+            v = list(v)
         if not isinstance(v, list) or len(v) != n:
             raise self.error(key, f"must be a number or a list of {n} numbers", v)
         out = []
