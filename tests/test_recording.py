@@ -168,6 +168,17 @@ def test_signing_key_blanked(recorded, frames):
     assert doc["secret_key"] == [0] * 32 and doc["initial_timestamp"] == 123456
 
 
+def test_corrupt_signing_frame_blanked_too(tmp_path):
+    gcs = _mav(255)
+    raw = bytearray(gcs.setup_signing_encode(1, 1, list(KEY), 1).pack(gcs))
+    raw[-1] ^= 0xFF  # bad CRC: does not decode, but must not leak the key
+    with FlightRecorder(tmp_path / "s.mcap") as rec:
+        rec.frame("gcs", "tx", bytes(raw), 0)
+    ((*_, stored),) = list(iter_frames(tmp_path / "s.mcap"))
+    assert rec.undecodable["/gcs/tx/raw"] == 1
+    assert KEY not in stored and stored[:20] == raw[:20] and stored[52:] == raw[52:]
+
+
 def test_schema_for_every_common_message():
     # every dialect message gets a valid schema and a default instance validates
     for cls in mavlink.mavlink_map.values():

@@ -32,7 +32,9 @@ Secrets
 SETUP_SIGNING (id 256) carries the link's signing key.  Its ``secret_key`` is
 overwritten with zeros in the JSON *and in the raw copy*; the raw copy of that
 one message is therefore altered (its CRC and signature, which are not
-recomputed, no longer match).  Every other frame is stored byte-identical.
+recomputed, no longer match).  A frame that does not decode (bad CRC...) but
+whose MAVLink 2 header says message id 256 gets the same key bytes zeroed.
+Every other frame is stored byte-identical.
 
 Crash safety
 ------------
@@ -101,10 +103,12 @@ def _json_safe(obj: Any) -> Any:
         return [_json_safe(v) for v in obj]
     if isinstance(obj, (bytes, bytearray)):
         return bytes(obj).decode("utf-8", errors="replace")
+    if obj is None or isinstance(obj, (str, int)):
+        return obj
     tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars
     if tolist is not None:
         return _json_safe(tolist())
-    return obj
+    return str(obj)  # anything else: readable rather than an exception
 
 
 class _Decoder:
@@ -167,9 +171,11 @@ class FlightRecorder:
         self.flush_count = 0  # number of periodic/explicit flushes done (tests, monitoring)
 
         self._counts: dict[str, int] = {}
-        self._channel_ids: dict[Any, int] = {}  # key -> channel id (raw: (link, dir); msg: (link, dir, name); json: topic)
+        # Caches so the hot path does no string building or registration work.
+        self._raw_links: dict[tuple[str, str], tuple[int, str, _Decoder]] = {}
+        self._msg_channels: dict[tuple[str, str, str], tuple[int, str]] = {}
+        self._json_channels: dict[str, int] = {}
         self._schema_ids: dict[str, int] = {}  # schema name -> id
-        self._decoders: dict[tuple[str, str], _Decoder] = {}
         self.undecodable: dict[str, int] = {}  # raw topic -> frames with no decodable message
         self.unknown: dict[str, int] = {}  # raw topic -> messages with ids not in the dialect
 
@@ -181,10 +187,11 @@ class FlightRecorder:
             self._schema_ids[name] = sid
         return sid
 
-    def _raw_channel(self, link: str, direction: str) -> int:
+    def _raw_link(self, link: str, direction: str) -> tuple[int, str, _Decoder]:
+        """(channel id, topic, decoder) of a link/direction, created on first use."""
         key = (link, direction)
-        cid = self._channel_ids.get(key)
-        if cid is None:
+        entry = self._raw_links.get(key)
+        if entry is None:
             topic = raw_topic(link, direction)
             cid = self._writer.register_channel(
                 topic=topic,
@@ -192,18 +199,16 @@ class FlightRecorder:
                 schema_id=0,
                 metadata={"link": link, "direction": direction, "format": RAW_FORMAT},
             )
-            self._channel_ids[key] = cid
+            entry = self._raw_links[key] = (cid, topic, _Decoder())
             self._counts[topic] = 0
             self.undecodable[topic] = 0
-            self._decoders[key] = _Decoder()
-        return cid
+        return entry
 
     def _msg_channel(self, link: str, direction: str, msg: Any) -> tuple[int, str]:
-        name = msg.msgname
-        key = (link, direction, name)
-        cid = self._channel_ids.get(key)
-        topic = message_topic(link, direction, name)
-        if cid is None:
+        key = (link, direction, msg.msgname)
+        entry = self._msg_channels.get(key)
+        if entry is None:
+            topic = message_topic(link, direction, msg.msgname)
             sid = self._schema_id(schema_name(msg), message_schema_bytes(msg))
             cid = self._writer.register_channel(
                 topic=topic,
@@ -211,9 +216,9 @@ class FlightRecorder:
                 schema_id=sid,
                 metadata={"link": link, "direction": direction, "msgid": str(msg.id)},
             )
-            self._channel_ids[key] = cid
+            entry = self._msg_channels[key] = (cid, topic)
             self._counts[topic] = 0
-        return cid, topic
+        return entry
 
     # ------------------------------------------------------------ writing
     def _usable(self) -> bool:
@@ -244,10 +249,16 @@ class FlightRecorder:
         # frame: anything failing here leaves ``jsons`` empty.
         jsons: list = []
         try:
-            raw_cid = self._raw_channel(link, direction)
-            rtopic = raw_topic(link, direction)
+            raw_cid, rtopic, decoder = self._raw_link(link, direction)
+        except OSError as exc:
+            self._failed(exc)
+            return
+        except Exception as exc:
+            self._internal_error(exc)
+            return
+        try:
             good = 0
-            for m in self._decoders[(link, direction)].decode(raw):
+            for m in decoder.decode(raw):
                 # MAVLink_bad_data / MAVLink_unknown carry negative header ids
                 mid = m.get_msgId()
                 if mid < 0:
@@ -262,14 +273,11 @@ class FlightRecorder:
                 jsons.append((m, _DUMPS(d).encode()))
             if not good:
                 self.undecodable[rtopic] += 1
+                raw = _blank_undecoded_signing(raw)
         except Exception as exc:  # a bug here must not take the simulation down
             self._internal_error(exc)
             jsons = []
-            try:
-                raw_cid = self._raw_channel(link, direction)
-                rtopic = raw_topic(link, direction)
-            except Exception:
-                return
+            raw = _blank_undecoded_signing(raw)
         try:
             w = self._writer
             w.add_message(raw_cid, log_time_ns, raw, wall_time_ns)
@@ -311,14 +319,14 @@ class FlightRecorder:
         except (ValueError, TypeError):
             payload = _DUMPS(_json_safe(obj)).encode()
         try:
-            cid = self._channel_ids.get(topic)
+            cid = self._json_channels.get(topic)
             if cid is None:
                 sid = 0
                 if schema is not None:
                     name = str(schema.get("title") or topic)
                     sid = self._schema_id(name, json.dumps(schema, separators=(",", ":")).encode())
                 cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid, metadata={})
-                self._channel_ids[topic] = cid
+                self._json_channels[topic] = cid
                 self._counts[topic] = 0
             self._writer.add_message(cid, log_time_ns, payload, wall_time_ns)
             self._counts[topic] += 1
@@ -418,6 +426,19 @@ def _close_chunk_and_flush(writer: Writer) -> None:
         return
     writer._Writer__finalize_chunk()  # type: ignore[attr-defined]  # pragma: no cover
     writer._Writer__flush()  # type: ignore[attr-defined]  # pragma: no cover
+
+
+def _blank_undecoded_signing(raw: bytes) -> bytes:
+    """A frame that did not decode (bad CRC...) but whose MAVLink 2 header
+    says SETUP_SIGNING still gets its key bytes zeroed: never store a key."""
+    if len(raw) > 20 and raw[0] == 0xFD and raw[7:10] == b"\x00\x01\x00":
+        end = min(_V2_HEADER_LEN + _KEY_PAYLOAD_END, _V2_HEADER_LEN + raw[1], len(raw))
+        out = bytearray(raw)
+        start = _V2_HEADER_LEN + _KEY_PAYLOAD_START
+        if end > start:
+            out[start:end] = bytes(end - start)
+        return bytes(out)
+    return raw
 
 
 def _blank_signing_key(raw: bytes, msg: Any) -> bytes:
