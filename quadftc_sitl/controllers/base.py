@@ -70,20 +70,35 @@ class AttitudeLaw:
         self.torque_limit = tuple(torque_limit)
         self.gains = {k: g.default for k, g in self.GAINS.items()}
         for k, v in gains.items():
-            self.set_param(k, v)
+            self.gains[k] = self._checked(k, v)
+        self._gains_changed()   # once, on the whole set: pairs like p, l are checked together
         self.reset()
 
     # -- parameters -------------------------------------------------------------------------
-    def set_param(self, name: str, value: float) -> None:
-        """Set one gain; refuses unknown names and values outside the gain's range."""
+    def _checked(self, name: str, value: float) -> float:
         if name not in self.GAINS:
             raise KeyError(f"{self.name} has no gain '{name}' (has: {', '.join(self.GAINS)})")
         g = self.GAINS[name]
-        v = float(value)
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{self.name}.{name} must be a number, got {value!r}") from None
         if not math.isfinite(v) or not g.lo <= v <= g.hi:
             raise ValueError(f"{self.name}.{name} must be in [{g.lo:g}, {g.hi:g}], got {value!r}")
+        return v
+
+    def set_param(self, name: str, value: float) -> None:
+        """Set one gain; refuses unknown names, values outside the gain's range, and values
+        that break a constraint between gains (the gain then keeps its old value)."""
+        v = self._checked(name, value)
+        old = self.gains[name]
         self.gains[name] = v
-        self._gains_changed()
+        try:
+            self._gains_changed()
+        except ValueError:
+            self.gains[name] = old
+            self._gains_changed()
+            raise
 
     def _gains_changed(self) -> None:
         """Hook for laws that precompute from gains."""
