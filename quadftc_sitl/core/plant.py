@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from .dynamics import PlantParams, rk4_step
+from .dynamics import PlantParams, make_stepper
 from .faults import Disturbance, FaultState
 from .vehicle import Mixer, Vehicle
 
@@ -21,6 +21,7 @@ class Plant:
         self.params = PlantParams.from_vehicle(vehicle)
         self.mixer = Mixer(vehicle)
         self.dt = float(dt)
+        self._step = make_stepper(self.params, self.dt)
         self.disturbance = disturbance or Disturbance()
         self.faults = FaultState(len(vehicle.motors))
         self.step_index = 0
@@ -55,7 +56,7 @@ class Plant:
         self.applied_u = tuple(self.faults.apply(sat))
         w = self.mixer.forward(self.applied_u)
         zeta = self.disturbance.zeta(self.t)
-        self.state = rk4_step(self.state, w, zeta, self.params, self.dt)
+        self.state = self._step(self.state, w, zeta)
         self.step_index += 1
         return self.state
 
