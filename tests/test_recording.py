@@ -139,7 +139,7 @@ def test_json_messages_validate_and_match(recorded, frames):
         "/gcs/rx/COMMAND_LONG",
     }
     att = seen["/sim/rx/ATTITUDE"][3]
-    assert att["time_boot_ms"] == 3 * 6 + 1 and att["yaw"] is None
+    assert att["time_boot_ms"] == 3 * 6 + 1 and "yaw" not in att  # NaN scalar: left out
     assert math.isclose(att["roll"], 0.19, rel_tol=1e-6)
     assert seen["/sim/tx/HIL_ACTUATOR_CONTROLS"][0]["controls"][15] is None
     assert len(seen["/gcs/tx/HEARTBEAT"]) == 100  # MAVLink 1 and 2 heartbeats
@@ -179,11 +179,23 @@ def test_corrupt_signing_frame_blanked_too(tmp_path):
     assert KEY not in stored and stored[:20] == raw[:20] and stored[52:] == raw[52:]
 
 
+def _foxglove_parsable(schema: dict) -> None:
+    """The rules of Foxglove's JSON-schema reader (mcap-support
+    parseJsonSchema): object root; each field one string type; arrays need
+    an items schema with one string type."""
+    assert schema["type"] == "object"
+    for name, field in schema["properties"].items():
+        assert field["type"] in ("boolean", "string", "number", "integer", "object", "array"), name
+        if field["type"] == "array":
+            assert field["items"]["type"] in ("boolean", "string", "number", "integer", "object"), name
+
+
 def test_schema_for_every_common_message():
-    # every dialect message gets a valid schema and a default instance validates
+    # every dialect message gets a valid, Foxglove-readable schema
     for cls in mavlink.mavlink_map.values():
         schema = message_schema(cls.msgname)
         jsonschema.Draft202012Validator.check_schema(schema)
+        _foxglove_parsable(schema)
     m = mavlink.MAVLink_statustext_message(6, b"hello", 0, 0)
     doc = message_to_json(m)
     assert doc["text"] == "hello"
@@ -369,7 +381,7 @@ def test_csv_export(recorded, tmp_path):
     lines = att.read_text().splitlines()
     assert lines[0] == "log_time_s,wall_time,time_boot_ms,roll,pitch,yaw,rollspeed,pitchspeed,yawspeed"
     assert len(lines) == 1 + rec.counts["/sim/rx/ATTITUDE"]
-    assert lines[1].split(",")[5] == ""  # NaN yaw -> null -> empty
+    assert lines[1].split(",")[5] == ""  # NaN yaw -> left out of the JSON -> empty
     hac = Path(files["/sim/tx/HIL_ACTUATOR_CONTROLS"]).read_text().splitlines()[0].split(",")
     assert hac[3:19] == [f"controls_{i}" for i in range(16)]
     assert "/controller/state" in files

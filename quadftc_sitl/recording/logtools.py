@@ -523,27 +523,61 @@ def _flatten(obj: Any, prefix: str, out: dict[str, Any]) -> None:
         out[prefix] = obj
 
 
+def _schema_columns(schema: Any) -> list[str]:
+    """Columns of a JSON-schema'd channel, in schema order (arrays flattened
+    with their maxItems, nested objects as a.b), so that every CSV of a
+    message type has the same header even if fields are missing (NaN)."""
+    if schema is None or schema.encoding != "jsonschema":
+        return []
+    try:
+        root = json.loads(schema.data)
+    except ValueError:
+        return []
+    cols: list[str] = []
+
+    def walk(node: Any, prefix: str) -> None:
+        for name, sub in (node.get("properties") or {}).items():
+            key = f"{prefix}.{name}" if prefix else name
+            t = sub.get("type")
+            if t == "object":
+                walk(sub, key)
+            elif t == "array" and isinstance(sub.get("maxItems"), int) and sub.get("maxItems") == sub.get("minItems"):
+                cols.extend(f"{key}_{i}" for i in range(sub["maxItems"]))
+            elif t == "array":
+                continue  # variable length: columns come from the data
+            else:
+                cols.append(key)
+
+    if isinstance(root, dict):
+        walk(root, "")
+    return cols
+
+
 def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict[str, str]:
     """One CSV per JSON channel in ``out_dir``; returns {topic: csv path}.
 
     File name: the topic with "/" -> "__" (``/gcs/tx/ATTITUDE`` ->
     ``gcs__tx__ATTITUDE.csv``).  Columns: ``log_time_s`` (simulated time,
     s), ``wall_time`` (publish time, Unix s), then the fields; nested objects
-    become ``a.b``, arrays ``name_0, name_1, ...``; null is an empty cell.
-    Two passes over the file: the first finds every channel's columns.
+    become ``a.b``, arrays ``name_0, name_1, ...``; null or missing (NaN
+    floats are left out of the JSON) is an empty cell.  Columns follow the
+    channel's JSON schema when it has one, plus any other keys seen; two
+    passes over the file, the first finds every channel's columns.
     """
     os.makedirs(out_dir, exist_ok=True)
     is_json = lambda c: c.message_encoding == "json"  # noqa: E731
     columns: dict[int, dict[str, None]] = {}
     topics: dict[int, str] = {}
-    for _, ch, msg in _iter_channel_messages(path, is_json):
+    for schema, ch, msg in _iter_channel_messages(path, is_json):
         row: dict[str, Any] = {}
         try:
             _flatten(json.loads(msg.data), "", row)
         except ValueError:
             continue
-        cols = columns.setdefault(ch.id, {})
-        topics[ch.id] = ch.topic
+        cols = columns.get(ch.id)
+        if cols is None:
+            cols = columns[ch.id] = dict.fromkeys(_schema_columns(schema))
+            topics[ch.id] = ch.topic
         for k in row:
             cols.setdefault(k, None)
 

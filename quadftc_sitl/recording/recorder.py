@@ -16,6 +16,8 @@ the process that owns the recorder, "rx" = received by it):
     each decoded message as JSON: message encoding ``json``, schema encoding
     ``jsonschema`` with the schema from :mod:`.schemas` (Foxglove's
     conventions, so its Plot panel can plot ``/gcs/tx/ATTITUDE.roll``).
+    JSON has no NaN: a NaN/inf float field is left out, a NaN/inf array
+    element is null (see :mod:`.schemas` for why).
     Channel metadata ``{"link", "direction", "msgid"}``.
 ``json(topic, ...)``
     free-form JSON channels (controller state, events...), schema optional.

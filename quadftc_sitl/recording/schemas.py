@@ -11,9 +11,15 @@ Conventions (JSON Schema draft 2020-12, Foxglove-compatible):
   the JSON, it stays in the raw frame;
 * integer fields (enums and bitmasks too, they are plain ints) are
   ``integer`` with the C type's min/max;
-* ``float``/``double`` fields are ``number`` or ``null``: JSON has no NaN or
-  infinity, so :func:`message_to_json` writes those as ``null`` (MAVLink uses
-  NaN for "not set", so this happens in normal traffic);
+* ``float``/``double`` fields are ``number``.  JSON has no NaN or infinity
+  (and MAVLink uses NaN for "not set", so they occur in normal traffic):
+  a NaN/inf *scalar* field is left out of the object (float fields are
+  therefore not ``required``) and a NaN/inf *array element* becomes ``null``
+  (allowed by ``prefixItems``).  Why not ``"type": ["number", "null"]``:
+  Foxglove's JSON-schema reader only accepts a single string ``type`` per
+  field and ``items`` (it ignores ``prefixItems``), and rejects the whole
+  schema otherwise, so the Plot panel would get nothing.  A missing value
+  shows as a gap in the plot;
 * ``char[N]`` fields are strings (trailing NULs stripped, decoded as UTF-8
   with replacement characters; the raw frame keeps the exact bytes);
 * other arrays are JSON arrays of exactly N items;
@@ -97,6 +103,7 @@ def schema_name(msg_or_name: Any) -> str:
 @lru_cache(maxsize=None)
 def _schema_for_class(cls: type) -> dict:
     props: dict[str, dict] = {}
+    optional: set[str] = set()
     for name, ftype, alen in _fields(cls):
         base = _base_type(ftype)
         desc = [f"MAVLink {ftype}" + (f"[{alen}]" if alen else "")]
@@ -106,18 +113,26 @@ def _schema_for_class(cls: type) -> dict:
             desc.append(f"unit {cls.fieldunits_by_name[name]}")
         if base == "char":
             prop: dict[str, Any] = {"type": "string", "maxLength": max(alen, 1)}
-        else:
-            if base in _FLOAT_TYPES:
-                item: dict[str, Any] = {"type": ["number", "null"]}
-            elif base in _INT_RANGES:
-                lo, hi = _INT_RANGES[base]
-                item = {"type": "integer", "minimum": lo, "maximum": hi}
-            else:  # not seen in common.xml; stay permissive rather than fail
-                item = {}
+        elif base in _FLOAT_TYPES:
             if alen:
-                prop = {"type": "array", "items": item, "minItems": alen, "maxItems": alen}
+                prop = {
+                    "type": "array",
+                    "items": {"type": "number"},  # what Foxglove reads
+                    # what validators apply (2020-12): each element may be null (was NaN/inf)
+                    "prefixItems": [{"type": ["number", "null"]}] * alen,
+                    "minItems": alen,
+                    "maxItems": alen,
+                }
             else:
-                prop = item
+                prop = {"type": "number"}
+                optional.add(name)  # left out when NaN/inf
+        else:
+            # every other C type in common.xml is an integer type
+            lo, hi = _INT_RANGES.get(base, (None, None))
+            item: dict[str, Any] = {"type": "integer"}
+            if lo is not None:
+                item.update(minimum=lo, maximum=hi)
+            prop = {"type": "array", "items": item, "minItems": alen, "maxItems": alen} if alen else item
         prop["description"] = ", ".join(desc)
         props[name] = prop
     return {
@@ -126,7 +141,7 @@ def _schema_for_class(cls: type) -> dict:
         "description": f"MAVLink message {cls.msgname} (id {cls.id}), decoded by pymavlink",
         "type": "object",
         "properties": props,
-        "required": list(cls.fieldnames),
+        "required": [n for n in cls.fieldnames if n not in optional],
         "additionalProperties": False,
     }
 
@@ -151,8 +166,7 @@ def message_schema_bytes(msg_or_name: Any) -> bytes:
 # (thousands of messages per second) does no type dispatch on field types.
 
 
-def _conv_float(v: Any) -> Any:
-    return v if math.isfinite(v) else None
+_FLOAT = object()  # marker: scalar float, dropped when not finite
 
 
 def _conv_float_list(v: Any) -> Any:
@@ -178,7 +192,7 @@ def _converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any] | None], ...
         if base == "char":
             conv: Callable[[Any], Any] | None = _conv_str
         elif base in _FLOAT_TYPES:
-            conv = _conv_float_list if alen else _conv_float
+            conv = _conv_float_list if alen else _FLOAT  # type: ignore[assignment]
         elif alen:
             conv = _conv_list
         else:
@@ -191,7 +205,14 @@ def message_to_json(msg: Any) -> dict:
     """JSON-safe dict of a decoded pymavlink message; validates against
     :func:`message_schema` of its type."""
     d = {}
+    isfinite = math.isfinite
     for name, conv in _converters(type(msg)):
         v = getattr(msg, name)
-        d[name] = v if conv is None else conv(v)
+        if conv is None:
+            d[name] = v
+        elif conv is _FLOAT:
+            if isfinite(v):  # NaN/inf: leave the field out (see module docstring)
+                d[name] = v
+        else:
+            d[name] = conv(v)
     return d
