@@ -20,7 +20,6 @@ publish_time = wall time, both ns.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import re

@@ -55,6 +55,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from typing import Any
 
@@ -142,7 +143,8 @@ class _Decoder:
 class FlightRecorder:
     """Records MAVLink frames and JSON data into a chunked, indexed MCAP file.
 
-    Not thread-safe: call it from one thread (the lockstep loop).
+    Thread-safe (one lock around each call), so an rx thread and a tx path
+    may share one recorder.
     """
 
     def __init__(
@@ -155,6 +157,7 @@ class FlightRecorder:
         chunk_size: int = 512 * 1024,
     ) -> None:
         self.path = os.fspath(path)
+        self._lock = threading.Lock()
         self.flush_interval_s = float(flush_interval_s)
         self._file = open(self.path, "wb")
         self._writer = Writer(
@@ -232,7 +235,7 @@ class FlightRecorder:
         self.write_error = exc
         log.error("flight recorder %s: write failed, recording stopped: %r", self.path, exc)
 
-    def frame(
+    def _frame_unlocked(
         self,
         link: str,
         direction: str,
@@ -301,7 +304,7 @@ class FlightRecorder:
         if self.internal_errors <= 3:
             log.error("flight recorder %s: internal error (#%d)", self.path, self.internal_errors, exc_info=exc)
 
-    def json(
+    def _json_unlocked(
         self,
         topic: str,
         obj: dict,
@@ -336,21 +339,21 @@ class FlightRecorder:
         except OSError as exc:
             self._failed(exc)
 
-    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+    def _add_metadata_unlocked(self, name: str, values: dict[str, str]) -> None:
         """MCAP Metadata record (e.g. scenario name, git revision, seeds)."""
         if not self._usable():
             raise ValueError(f"flight recorder {self.path} is closed")
         self._writer.add_metadata(name, {str(k): str(v) for k, v in values.items()})
-        self.flush()
+        self._flush_unlocked()
 
-    def add_attachment(self, name: str, data: bytes, media_type: str, log_time_ns: int = 0) -> None:
+    def _add_attachment_unlocked(self, name: str, data: bytes, media_type: str, log_time_ns: int = 0) -> None:
         """MCAP Attachment record (e.g. the scenario/vehicle TOML files)."""
         if not self._usable():
             raise ValueError(f"flight recorder {self.path} is closed")
         self._writer.add_attachment(
             create_time=time.time_ns(), log_time=log_time_ns, name=name, media_type=media_type, data=bytes(data)
         )
-        self.flush()
+        self._flush_unlocked()
 
     # ------------------------------------------------------------ flushing
     def _maybe_flush(self) -> None:
@@ -367,7 +370,7 @@ class FlightRecorder:
     def _flush_stream(self) -> None:
         self._file.flush()
 
-    def flush(self) -> None:
+    def _flush_unlocked(self) -> None:
         """Close the open chunk and hand everything to the OS now."""
         if not self._usable():
             return
@@ -386,7 +389,7 @@ class FlightRecorder:
     def closed(self) -> bool:
         return self._closed
 
-    def close(self) -> None:
+    def _close_unlocked(self) -> None:
         """Write the summary/index and close the file.  Idempotent."""
         if self._closed:
             return
@@ -413,6 +416,41 @@ class FlightRecorder:
                 self._file.flush()
         except Exception:
             pass
+
+
+    # Public entry points: the lock makes the recorder shareable between threads.
+    def frame(self, link: str, direction: str, data: bytes, log_time_ns: int, wall_time_ns: int | None = None) -> None:
+        """Record one raw frame (and its decoded message(s)).  Never raises.  See
+        the module docstring for topics, times and SETUP_SIGNING blanking."""
+        with self._lock:
+            self._frame_unlocked(link, direction, data, log_time_ns, wall_time_ns)
+
+    def json(self, topic: str, obj: dict, log_time_ns: int, wall_time_ns: int | None = None, schema: dict | None = None) -> None:
+        """Record a JSON object on ``topic``.  ``schema`` (a JSON Schema dict)
+        is used the first time a topic is seen; without it the channel is
+        schemaless JSON.  NaN/inf become null."""
+        with self._lock:
+            self._json_unlocked(topic, obj, log_time_ns, wall_time_ns, schema)
+
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """MCAP Metadata record (e.g. scenario name, git revision, seeds)."""
+        with self._lock:
+            self._add_metadata_unlocked(name, values)
+
+    def add_attachment(self, name: str, data: bytes, media_type: str, log_time_ns: int = 0) -> None:
+        """MCAP Attachment record (e.g. the scenario/vehicle TOML files)."""
+        with self._lock:
+            self._add_attachment_unlocked(name, data, media_type, log_time_ns)
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the OS now."""
+        with self._lock:
+            self._flush_unlocked()
+
+    def close(self) -> None:
+        """Write the summary/index and close the file.  Idempotent."""
+        with self._lock:
+            self._close_unlocked()
 
 
 def _close_chunk_and_flush(writer: Writer) -> None:
