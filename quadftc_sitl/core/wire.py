@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from typing import NamedTuple
 
 _F4 = struct.Struct("<4f")
 _F3 = struct.Struct("<3f")
@@ -27,11 +27,15 @@ HOME_LAT_DEG = 47.397742
 HOME_LON_DEG = 8.545594
 HOME_ALT_M = 488.0
 _EARTH_R_M = 6378137.0
+# flat earth around home: metres north/east to degrees
+_DEG_PER_M_NORTH = math.degrees(1.0 / _EARTH_R_M)
+_DEG_PER_M_EAST = math.degrees(1.0 / (_EARTH_R_M * math.cos(math.radians(HOME_LAT_DEG))))
 
 
-@dataclass(frozen=True)
-class HilState:
-    """The fields of HIL_STATE_QUATERNION, already at the precision MAVLink carries."""
+class HilState(NamedTuple):
+    """The fields of HIL_STATE_QUATERNION, already at the precision MAVLink carries.
+
+    (A NamedTuple, not a dataclass: it is built every step and a frozen dataclass costs 5x.)"""
     time_usec: int
     attitude_quaternion: tuple[float, float, float, float]   # w, x, y, z (NED/FRD)
     rollspeed: float
@@ -62,8 +66,7 @@ class HilState:
                    m.true_airspeed, m.xacc, m.yacc, m.zacc)
 
 
-@dataclass(frozen=True)
-class Observation:
+class Observation(NamedTuple):
     """What a controller knows of the vehicle (paper frame): attitude, rates, altitude."""
     t_s: float
     attitude: tuple[float, float, float]    # φ, θ, ψ
@@ -108,8 +111,8 @@ def encode_state(time_usec: int, s, specific_force_z_m_s2: float = 0.0) -> HilSt
     x, y, z, phi, th, psi, vx, vy, vz, dphi, dth, dpsi = s
     q = _F4.unpack(_F4.pack(*euler_to_quaternion(phi, -th, -psi)))
     rates = _F3.unpack(_F3.pack(dphi, -dth, -dpsi))
-    lat = HOME_LAT_DEG + math.degrees(x / _EARTH_R_M)
-    lon = HOME_LON_DEG + math.degrees(-y / (_EARTH_R_M * math.cos(math.radians(HOME_LAT_DEG))))
+    lat = HOME_LAT_DEG + x * _DEG_PER_M_NORTH
+    lon = HOME_LON_DEG - y * _DEG_PER_M_EAST
     return HilState(int(time_usec), q, rates[0], rates[1], rates[2],
                     _i32(lat * 1e7), _i32(lon * 1e7), _i32((HOME_ALT_M + z) * 1000.0),
                     _i16(vx * 100), _i16(-vy * 100), _i16(-vz * 100),
