@@ -17,7 +17,8 @@ from ..controllers.flight import FlightController
 from ..scenario import Scenario
 from .plant import Plant
 from .vehicle import Mixer
-from .wire import decode_motors, decode_state, encode_motors, encode_state
+from .wire import (HilState, Observation, decode_motors, decode_state, encode_motors,
+                   encode_state)
 
 
 @dataclass
@@ -82,6 +83,36 @@ def build_plant(scenario: Scenario) -> Plant:
                  scenario.initial_attitude_rad, scenario.reference.altitude_m)
 
 
+# -- one step, split the way the two-process SITL splits it ------------------------------------
+# The vehicle process (link/vehicle_node.py) and the controller process (link/controller_node.py)
+# call exactly these, in this order, so a flight over UDP equals ``simulate`` to the bit.
+
+def vehicle_observation(plant: Plant) -> HilState:
+    """Vehicle side, before step k: the truth state as HIL_STATE_QUATERNION carries it."""
+    return encode_state(plant.time_usec, plant.state, plant.specific_force_z())
+
+
+def controller_step(fc: FlightController, hil: HilState) -> tuple[Observation, tuple]:
+    """Controller side: HIL_STATE_QUATERNION fields -> (observation, HIL_ACTUATOR_CONTROLS
+    controls, 16 float32 values). Steps the law once."""
+    obs = decode_state(hil)
+    u = fc.update(obs)
+    v = fc.vehicle
+    return obs, encode_motors(u, v.u_min, v.u_max)
+
+
+def vehicle_step(plant: Plant, controls) -> bool:
+    """Vehicle side, step k: decode the controls and integrate one step. An unusable command
+    (NaN, inf, outside [0, 1]) is refused and counted; the plant holds the last good one.
+    Returns whether the command was accepted."""
+    v = plant.vehicle
+    u = decode_motors(controls, v.u_min, v.u_max)
+    if u is None:
+        plant.accept(None)   # counts the refusal in plant.rejected_commands
+    plant.step(u)
+    return u is not None
+
+
 def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | None = None,
              progress=None, **overrides) -> FlightLog:
     """Fly ``scenario`` with ``law`` in process. ``steps`` shortens the flight (tests)."""
@@ -97,14 +128,13 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
         while ei < len(events) and events[ei].t_s <= t + 1e-9:
             plant.faults.set(events[ei].motor, events[ei].loss)
             ei += 1
-        hil = encode_state(plant.time_usec, plant.state, plant.specific_force_z())
-        obs = decode_state(hil)
-        u = fc.update(obs)
-        u_wire = decode_motors(encode_motors(u, v.u_min, v.u_max), v.u_min, v.u_max)
+        hil = vehicle_observation(plant)
+        obs, controls = controller_step(fc, hil)
+        u_wire = decode_motors(controls, v.u_min, v.u_max)
         st = fc.last
         rec.add(t, obs.attitude, st.reference, wrap_err(obs.attitude, st.reference), u_wire,
                 plant.faults.snapshot(), fc.law.internals())
-        plant.step(u_wire)
+        vehicle_step(plant, controls)
         if progress is not None and k % 5000 == 0:
             progress(k, n)
     return rec.finish(law, scenario)
