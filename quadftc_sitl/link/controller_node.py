@@ -1,0 +1,297 @@
+"""``quadftc controller``: one control law behind the sim link (MAVLink system 1, component 1).
+
+Built like ``core.sim.build_controller`` (nominal vehicle model from the vehicle file, reference
+from the scenario). Per HIL_STATE_QUATERNION it steps the law once (``core.sim.controller_step``)
+and answers HIL_ACTUATOR_CONTROLS echoing the state's time_usec; a repeated state (same
+time_usec: the vehicle re-sent it after a timeout) is answered from the cache *without* stepping
+the law again, which keeps lockstep deterministic. It never talks to a ground station itself:
+the vehicle relays its gain parameters, SET_ATTITUDE_TARGET, ATTITUDE_TARGET and STATUSTEXT
+(see ``link/__init__.py``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import signal
+import struct
+import sys
+import time
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..core.reference import HoldReference
+from ..core.sim import build_controller, controller_step, wrap_err
+from ..core.wire import HilState, decode_motors, euler_to_quaternion, quaternion_to_euler, \
+    state_is_finite
+from ..scenario import load_scenario, resolve_scenario
+from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
+                        statustext_messages, tap_from_fd)
+
+M = mavlink
+SYSID, COMPID = 1, 1
+LAW_CHOICES = ("nn_anftsmc", "anftsmc", "smc", "asmc")
+PARAM_PREFIX = {"nn_anftsmc": "NN", "anftsmc": "ANF", "smc": "SMC", "asmc": "ASMC"}
+MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+FLAGS = M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+REAL32 = M.MAV_PARAM_TYPE_REAL32
+HIL_STATE_QUATERNION = M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+ATTITUDE_TARGET_HZ = 20.0     # of simulated time: deterministic in lockstep
+MAX_SETPOINT_TILT_RAD = 1.0
+
+
+def gain_param_names(law) -> dict[str, str]:
+    """MAVLink parameter name (<= 16 chars) -> gain key, e.g. NN_LAMBDA1 -> lambda1."""
+    prefix = PARAM_PREFIX.get(law.name, law.name.upper()[:4])
+    out = {}
+    for k in law.GAINS:
+        n = f"{prefix}_{k.upper()}"[:16]
+        i = 1
+        while n in out:   # cannot happen with today's laws; keep names unique anyway
+            n = f"{prefix}_{k.upper()}"[:14] + f"{i:02d}"
+            i += 1
+        out[n] = k
+    return out
+
+
+def row_schema(law) -> list[tuple[str, int]]:
+    fixed = [("t_s", 1), ("attitude", 3), ("reference", 3), ("error", 3), ("torque", 3),
+             ("thrust", 1), ("motors", 4)]
+    return fixed + [(k, len(v)) for k, v in law.internals().items()]
+
+
+class ControllerNode:
+    def __init__(self, scenario, law: str, preset: str, sim_url: str, tap: Tap,
+                 quiet: bool = False):
+        self.scenario = scenario
+        self.fc = build_controller(scenario, law, preset)
+        self.law = self.fc.law
+        self.law_name, self.preset = law, preset
+        self.tap = tap
+        self.quiet = quiet
+        self.sim = Endpoint(sim_url, "sim_ctl", tap, SYSID, COMPID)
+        self.names = gain_param_names(self.law)
+        self.name_list = list(self.names)
+        self.schema = row_schema(self.law)
+        self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
+        self.internal_keys = [k for k, _ in self.schema[7:]]
+        self.target_every = max(1, int(round(1.0 / (ATTITUDE_TARGET_HZ * scenario.dt_s))))
+        self.cache_time: int | None = None
+        self.cache_controls = None
+        self.steps = 0
+        self.repeats = 0
+        self.refused_states = 0
+        self.param_sets = 0
+        self.param_refusals = 0
+        self.setpoints = 0
+        self.setpoints_refused = 0
+        self.handler_errors = 0
+        self.stop = False
+        self.watch = ParentWatch()
+        self.last_ns = 0
+        self.hello_sent = False
+        tap.record(K_ROWSCHEMA, 0, json.dumps({"law": law, "preset": preset,
+                                               "fields": self.schema}).encode())
+
+    def _log(self, text: str) -> None:
+        if not self.quiet:
+            print(f"controller[{self.law_name}]: {text}", file=sys.stderr, flush=True)
+
+    def statustext(self, severity: int, text: str) -> None:
+        for m in statustext_messages(severity, text):
+            self.sim.send(m, self.last_ns)
+        self._log(text)
+
+    # -- the hot path ---------------------------------------------------------------------
+    def handle_state(self, m) -> None:
+        tu = m.time_usec
+        ns = tu * 1000
+        self.last_ns = ns
+        if tu == self.cache_time:
+            # A re-sent state: same answer, the law is NOT stepped again (determinism).
+            self.repeats += 1
+            self.sim.send(M.MAVLink_hil_actuator_controls_message(tu, self.cache_controls, MODE,
+                                                                  FLAGS), ns)
+            return
+        hil = HilState.from_message(m)
+        try:
+            if not state_is_finite(hil):
+                raise ValueError("non-finite attitude or rates")
+            obs, controls = controller_step(self.fc, hil)
+        except ValueError as e:
+            self.refused_states += 1
+            if self.refused_states <= 3:
+                self.statustext(M.MAV_SEVERITY_ERROR, f"state refused: {e}")
+            return
+        self.sim.send(M.MAVLink_hil_actuator_controls_message(tu, controls, MODE, FLAGS), ns)
+        self.cache_time, self.cache_controls = tu, controls
+        self.steps += 1
+        fc = self.fc
+        st = fc.last
+        v = fc.vehicle
+        vals = [obs.t_s, *obs.attitude, *st.reference, *wrap_err(obs.attitude, st.reference),
+                *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
+        for vv in self.law.internals().values():
+            vals.extend(vv)
+        self.tap.record(K_ROW, ns, self.row.pack(*vals))
+        if self.steps % self.target_every == 1 or self.target_every == 1:
+            self.send_attitude_target(obs.t_s, st)
+
+    def send_attitude_target(self, t_s: float, st) -> None:
+        xd, xd_dot, _ = self.fc.reference.at(t_s)
+        q = euler_to_quaternion(xd[0], -xd[1], -xd[2])
+        v = self.fc.vehicle
+        thrust_max = len(v.motors) * v.thrust_coefficient * v.u_max
+        thrust = min(max(st.thrust / thrust_max, 0.0), 1.0)
+        self.sim.send(M.MAVLink_attitude_target_message(
+            int(round(t_s * 1000)) & 0xFFFFFFFF, 0, q, xd_dot[0], -xd_dot[1], -xd_dot[2],
+            thrust), self.last_ns)
+
+    # -- parameters -----------------------------------------------------------------------
+    def send_param(self, i: int) -> None:
+        name = self.name_list[i]
+        val = self.law.gains[self.names[name]]
+        self.sim.send(M.MAVLink_param_value_message(name.encode(), val, REAL32,
+                                                    len(self.name_list), i), self.last_ns)
+
+    def handle_param_set(self, m) -> None:
+        name = param_name(m)
+        if name not in self.names:
+            self.statustext(M.MAV_SEVERITY_ERROR, f"PARAM_SET: unknown gain {name!r}")
+            return
+        key = self.names[name]
+        old = self.law.gains[key]
+        try:
+            self.law.set_param(key, float(m.param_value))
+            self.param_sets += 1
+            self._log(f"{name} = {self.law.gains[key]:g} (was {old:g})")
+        except (ValueError, KeyError) as e:
+            # set_param may have stored the value before a consistency check failed: restore
+            self.law.set_param(key, old)
+            self.param_refusals += 1
+            self.statustext(M.MAV_SEVERITY_ERROR, f"{name} refused: {e}")
+        self.send_param(self.name_list.index(name))
+
+    # -- attitude setpoints ---------------------------------------------------------------
+    def handle_setpoint(self, m) -> None:
+        if m.type_mask & M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
+            return
+        vals = [*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust]
+        try:
+            if not all(math.isfinite(x) for x in vals):
+                raise ValueError("NaN/inf in the setpoint")
+            roll, pitch, yaw = quaternion_to_euler(m.q)   # NED/FRD
+            if abs(roll) > MAX_SETPOINT_TILT_RAD or abs(pitch) > MAX_SETPOINT_TILT_RAD:
+                raise ValueError(f"tilt above {MAX_SETPOINT_TILT_RAD:g} rad")
+        except ValueError as e:
+            self.setpoints_refused += 1
+            self.statustext(M.MAV_SEVERITY_ERROR, f"SET_ATTITUDE_TARGET refused: {e}")
+            return
+        att = (roll, -pitch, -yaw)   # paper frame, as in core.wire
+        self.fc.reference = HoldReference(att, self.scenario.reference.altitude_m)
+        self.setpoints += 1
+        self.statustext(M.MAV_SEVERITY_INFO, "holding roll %.1f pitch %.1f yaw %.1f deg"
+                        % tuple(math.degrees(a) for a in (roll, pitch, yaw)))
+
+    # -- dispatch -------------------------------------------------------------------------
+    def handle(self, m) -> None:
+        t = m.get_type()
+        if t == "PARAM_REQUEST_LIST":
+            for i in range(len(self.name_list)):
+                self.send_param(i)
+        elif t == "PARAM_REQUEST_READ":
+            i = m.param_index
+            if i < 0:
+                n = param_name(m)
+                i = self.name_list.index(n) if n in self.names else -1
+            if 0 <= i < len(self.name_list):
+                self.send_param(i)
+        elif t == "PARAM_SET":
+            self.handle_param_set(m)
+        elif t == "SET_ATTITUDE_TARGET":
+            self.handle_setpoint(m)
+        elif t in ("COMMAND_LONG", "COMMAND_INT"):
+            self.sim.send(M.MAVLink_command_ack_message(m.command, M.MAV_RESULT_UNSUPPORTED, 0, 0,
+                                                        m.get_srcSystem(), m.get_srcComponent()),
+                          self.last_ns)
+
+    def heartbeat(self) -> None:
+        self.sim.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC,
+                                                  MODE, 0, M.MAV_STATE_ACTIVE, 3), self.last_ns)
+
+    def run(self) -> int:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+        mono = time.monotonic
+        sim = self.sim
+        next_hb = 0.0
+        try:
+            while not self.stop:
+                now = mono()
+                if now >= next_hb:
+                    next_hb = now + 1.0
+                    self.heartbeat()
+                    if not self.hello_sent and sim.peer is not None and self.steps:
+                        self.hello_sent = True
+                        self.statustext(M.MAV_SEVERITY_INFO,
+                                        f"controller {self.law_name} ({self.preset}) flying")
+                    if self.watch.parent_gone():
+                        self._log("parent process gone: exiting")
+                        break
+                self.tap.maybe_flush(now)
+                if not sim.wait(min(0.05, next_hb - now)):
+                    continue
+                for m in sim.recv(self.last_ns):
+                    try:
+                        if m.id == HIL_STATE_QUATERNION:
+                            self.handle_state(m)
+                        else:
+                            self.handle(m)
+                    except Exception as e:   # never crash on input
+                        self.handler_errors += 1
+                        if self.handler_errors <= 5:
+                            import traceback
+                            traceback.print_exception(e, file=sys.stderr)
+        finally:
+            self.close()
+        return 0
+
+    def _on_signal(self, signum, frame) -> None:
+        self.stop = True
+
+    def stats(self) -> dict:
+        return {"process": "controller", "law": self.law_name, "steps": self.steps,
+                "repeats": self.repeats, "refused_states": self.refused_states,
+                "param_sets": self.param_sets, "param_refusals": self.param_refusals,
+                "setpoints": self.setpoints, "setpoints_refused": self.setpoints_refused,
+                "handler_errors": self.handler_errors, "counts": self.tap.counts_by_name(),
+                "gains": dict(self.law.gains)}
+
+    def close(self) -> None:
+        self._log(f"stopped after {self.steps} steps ({self.repeats} repeated states)")
+        self.tap.close(self.stats())
+        self.sim.close()
+
+
+def register(sub) -> None:
+    p = sub.add_parser("controller", help="run a controller process (one law)",
+                       description="One attitude law behind the sim link to 'quadftc vehicle'.")
+    p.add_argument("--law", required=True, choices=LAW_CHOICES)
+    p.add_argument("--preset", default="tuned", choices=("tuned", "paper"))
+    p.add_argument("--scenario", default=None, help="scenario (reference, dt, vehicle file)")
+    p.add_argument("--sim", default="udpout:127.0.0.1:4560",
+                   help="link to the vehicle (default udpout:127.0.0.1:4560)")
+    import argparse
+    p.add_argument("--record-fd", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    scenario = load_scenario(resolve_scenario(args.scenario))
+    tap = tap_from_fd(args.record_fd)
+    node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)
+    tap.record(K_HELLO, 0, json.dumps({"process": "controller",
+                                       "urls": {"sim": node.sim.url}}).encode())
+    tap.flush()
+    print(f"READY sim={node.sim.url}", flush=True)
+    return node.run()

@@ -1,0 +1,409 @@
+"""``quadftc run``: fly a scenario end to end over MAVLink, one flight per law.
+
+For each law: start the vehicle and the controller as separate OS processes, drive the
+scenario from a ground-station script (the fault schedule as MAV_CMD_INJECT_FAILURE, landed at
+its step with SIM_PAUSE_AT + MAV_CMD_DO_PAUSE_CONTINUE), record every frame of every link to
+``OUT/<scenario>/<law>.mcap``, stop both, then print the comparison table and write figures
+(``analysis.compare.report``) from FlightLogs rebuilt from the MCAP files.
+
+Recording is off the lockstep critical path: the children forward every frame they send and
+receive (and the controller its per-step internals) over a Unix socket pair to this process,
+which owns the FlightRecorder (a collector thread per child).
+"""
+from __future__ import annotations
+
+import json
+import platform
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from ..core.faults import FaultEvent
+from ..scenario import load_scenario, resolve_scenario
+from .driver import DriverError, GroundScript, RESULT_NAMES
+from .transport import (DIRS, K_FRAME, K_HELLO, K_JSON, K_ROW, K_ROWSCHEMA, K_STATS, LINKS,
+                        REC_HEADER, Tap)
+
+ALL_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
+INTERNALS_TOPIC = "/controller/internals"
+
+
+class RecorderSink:
+    """Everything that reaches the FlightRecorder goes through here (thread-safe)."""
+
+    def __init__(self, rec):
+        self.rec = rec
+        self.lock = threading.Lock()
+        self.sim_ns = 0
+        self.hello: dict[str, dict] = {}
+        self.stats: dict[str, dict] = {}
+        self.hello_event = threading.Condition(self.lock)
+        self.errors: list[str] = []
+
+    def frame(self, link: str, direction: str, data: bytes, sim_ns: int, wall_ns: int) -> None:
+        with self.lock:
+            self.rec.frame(link, direction, data, sim_ns, wall_ns)
+
+    def json(self, topic: str, obj: dict, sim_ns: int, wall_ns: int) -> None:
+        with self.lock:
+            self.rec.json(topic, obj, sim_ns, wall_ns)
+
+
+class SinkTap(Tap):
+    """The driver's tap: frames go straight to the recorder (same process)."""
+
+    def __init__(self, sink: RecorderSink):
+        super().__init__(None)
+        self.sink = sink
+
+    def frame(self, link, direction, sim_ns, data) -> None:
+        key = (link, direction)
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.sink.frame(LINKS[link], DIRS[direction], data, self.sink.sim_ns, time.time_ns())
+
+
+class Collector(threading.Thread):
+    """Reads one child's record stream to EOF and writes it into the recorder."""
+
+    def __init__(self, sock: socket.socket, process: str, sink: RecorderSink):
+        super().__init__(name=f"collect-{process}", daemon=True)
+        self.sock, self.process, self.sink = sock, process, sink
+        self.schema = None
+        self.frames = 0
+
+    def run(self) -> None:
+        sink, rec = self.sink, self.sink.rec
+        buf = bytearray()
+        hl = REC_HEADER.size
+        unpack = REC_HEADER.unpack_from
+        try:
+            while True:
+                chunk = self.sock.recv(1 << 20)
+                if not chunk:
+                    break
+                buf += chunk
+                off, n = 0, len(buf)
+                with sink.lock:
+                    while n - off >= hl:
+                        kind, link, d, sim_ns, wall_ns, ln = unpack(buf, off)
+                        if n - off - hl < ln:
+                            break
+                        payload = bytes(buf[off + hl:off + hl + ln])
+                        off += hl + ln
+                        if kind == K_FRAME:
+                            rec.frame(LINKS[link], DIRS[d], payload, sim_ns, wall_ns)
+                            self.frames += 1
+                            if link == 0 and sim_ns > sink.sim_ns:
+                                sink.sim_ns = sim_ns
+                        elif kind == K_ROW:
+                            rec.json(INTERNALS_TOPIC, self._row(payload), sim_ns, wall_ns)
+                        elif kind == K_JSON:
+                            topic, _, js = payload.partition(b"\n")
+                            rec.json(topic.decode(), json.loads(js), sim_ns, wall_ns)
+                        elif kind == K_ROWSCHEMA:
+                            self._set_schema(json.loads(payload))
+                        elif kind == K_HELLO:
+                            sink.hello[self.process] = json.loads(payload)
+                            sink.hello_event.notify_all()
+                        elif kind == K_STATS:
+                            sink.stats[self.process] = json.loads(payload)
+                del buf[:off]
+        except Exception as e:   # keep what was recorded; say what went wrong
+            sink.errors.append(f"{self.process} collector: {e!r}")
+        finally:
+            with sink.lock:
+                sink.hello_event.notify_all()
+
+    def _set_schema(self, s: dict) -> None:
+        fields = [(name, int(n)) for name, n in s["fields"]]
+        self.schema = fields
+        self.row = struct.Struct("<%dd" % sum(n for _, n in fields))
+        self.slices = []
+        i = 0
+        for name, n in fields:
+            self.slices.append((name, i, n))
+            i += n
+
+    def _row(self, payload: bytes) -> dict:
+        v = self.row.unpack(payload)
+        out = {}
+        for name, i, n in self.slices:
+            out[name] = v[i] if name in ("t_s", "thrust") else list(v[i:i + n])
+        return out
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
+    except Exception:
+        return ""
+
+
+def pause_points(scenario, steps: int):
+    """[(step, [events at that step in schedule order])], ending with (steps, [])."""
+    dt = scenario.dt_s
+    by_step: dict[int, list[FaultEvent]] = {}
+    for e in scenario.faults.events:
+        k = min(_first_step_at(e.t_s, dt), steps)
+        if k < steps:
+            by_step.setdefault(k, []).append(e)
+    pts = sorted(by_step.items())
+    return pts + [(steps, [])]
+
+
+def _first_step_at(t_s: float, dt: float) -> int:
+    import math
+    # the very comparison core.sim.simulate makes: event.t_s <= k * dt + 1e-9
+    k = max(0, int(math.floor(t_s / dt)) - 2)
+    while not t_s <= k * dt + 1e-9:
+        k += 1
+    return k
+
+
+class Flight:
+    """One law on one scenario: two child processes, the driver, the recorder."""
+
+    def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
+                 realtime: bool = False, speed: float = 1.0, gcs: str = "none",
+                 steps: int | None = None, quiet: bool = False, progress: bool = True):
+        self.scenario_path, self.scenario, self.law, self.preset = scenario_path, scenario, \
+            law, preset
+        self.out, self.realtime, self.speed, self.gcs = out, realtime, speed, gcs
+        self.steps = scenario.steps if steps is None else min(steps, scenario.steps)
+        self.quiet, self.show_progress = quiet, progress
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.collectors: list[Collector] = []
+        self.result: dict = {}
+
+    def _spawn(self, process: str, argv: list[str]) -> subprocess.Popen:
+        parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        parent.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        cmd = [sys.executable, "-m", "quadftc_sitl.cli", *argv, "--record-fd",
+               str(child.fileno())]
+        if self.quiet:
+            cmd.append("--quiet")
+        p = subprocess.Popen(cmd, pass_fds=(child.fileno(),), stdout=subprocess.DEVNULL,
+                             stdin=subprocess.DEVNULL)
+        child.close()
+        c = Collector(parent, process, self.sink)
+        c.start()
+        self.collectors.append(c)
+        self.procs[process] = p
+        return p
+
+    def _wait_hello(self, process: str, timeout: float = 20.0) -> dict:
+        end = time.monotonic() + timeout
+        with self.sink.lock:
+            while process not in self.sink.hello:
+                if self.procs[process].poll() is not None:
+                    raise DriverError(f"{process} process exited with code "
+                                      f"{self.procs[process].returncode} before it was ready")
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise DriverError(f"{process} process not ready after {timeout:g} s")
+                self.sink.hello_event.wait(min(left, 0.2))
+            return self.sink.hello[process]
+
+    def _children_alive(self) -> bool:
+        return all(p.poll() is None for p in self.procs.values())
+
+    def _progress(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.show_progress or (not force and now < self._next_progress):
+            return
+        self._next_progress = now + 0.5
+        t = self.sink.sim_ns * 1e-9
+        wall = now - self.t_start
+        rtf = t / wall if wall > 0 else 0.0
+        end = "\n" if force or not sys.stderr.isatty() else ""
+        print(f"\r[{self.law}] sim {t:8.2f} / {self.steps * self.scenario.dt_s:.2f} s   "
+              f"wall {wall:7.2f} s   x{rtf:6.2f} real time ", end=end, file=sys.stderr,
+              flush=True)
+
+    def fly(self) -> Path:
+        from ..recording.recorder import FlightRecorder
+        sc = self.scenario
+        self.out.mkdir(parents=True, exist_ok=True)
+        path = self.out / f"{self.law}.mcap"
+        rec = FlightRecorder(path, flush_interval_s=1.0)
+        self.sink = RecorderSink(rec)
+        driver = None
+        try:
+            rec.add_attachment(Path(sc.path).name, sc.source.encode(), "application/toml")
+            rec.add_attachment("vehicle.toml", sc.vehicle.source.encode(), "application/toml")
+            mode = ["--realtime", "--speed", repr(self.speed)] if self.realtime else []
+            self._spawn("vehicle", ["vehicle", "--scenario", str(self.scenario_path),
+                                    "--sim", "udpin:127.0.0.1:0", "--gcs", self.gcs,
+                                    "--cmd", "udpin:127.0.0.1:0", "--start-paused", *mode])
+            urls = self._wait_hello("vehicle")["urls"]
+            self._spawn("controller", ["controller", "--law", self.law, "--preset", self.preset,
+                                       "--scenario", str(self.scenario_path), "--sim",
+                                       urls["sim"].replace("udpin:", "udpout:")])
+            self._wait_hello("controller")
+            rec.add_metadata("quadftc.run", {
+                "scenario": sc.name, "scenario_path": str(self.scenario_path), "law": self.law,
+                "preset": self.preset, "mode": "realtime" if self.realtime else "lockstep",
+                "speed": self.speed, "dt_s": sc.dt_s, "steps": self.steps,
+                "duration_s": self.steps * sc.dt_s, "gcs": self.gcs,
+                "vehicle_urls": json.dumps(urls), "git": git_revision(),
+                "python": platform.python_version(), "platform": platform.platform()})
+            driver = GroundScript(urls["cmd"].replace("udpin:", "udpout:"), SinkTap(self.sink),
+                                  sim_ns=lambda: self.sink.sim_ns)
+            driver.abort = lambda: not self._children_alive()
+            driver.wait_heartbeat()
+            self.result = self._drive(driver)
+        finally:
+            self._stop(driver)
+            self._finish_record(rec)
+        return path
+
+    def _drive(self, d: GroundScript) -> dict:
+        sc = self.scenario
+        dt = sc.dt_s
+        injected = []
+        self.t_start = time.monotonic()
+        self._next_progress = 0.0
+        current = 0
+        for step, events in pause_points(sc, self.steps):
+            if step != current:
+                d.param_set("SIM_PAUSE_AT", step * dt)
+                res, texts = d.command(193, (1,))
+                if res != 0:
+                    raise DriverError(f"DO_PAUSE_CONTINUE refused: {RESULT_NAMES.get(res)} "
+                                      f"{texts}")
+                d.wait_paused(step, self._progress)
+                current = step
+            for ev in events:
+                res, texts = d.inject(ev)
+                if res != 0:
+                    raise DriverError(f"fault {ev} refused: {RESULT_NAMES.get(res)} {texts}")
+                injected.append({"t_s": ev.t_s, "step": step, "motor": ev.motor,
+                                 "loss": ev.loss})
+        wall = time.monotonic() - self.t_start
+        self._progress(force=True)
+        return {"wall_s": wall, "sim_s": self.steps * dt,
+                "rtf": self.steps * dt / wall if wall > 0 else 0.0,
+                "steps_per_s": self.steps / wall if wall > 0 else 0.0, "injected": injected}
+
+    def _stop(self, driver) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for name, p in self.procs.items():
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for c in self.collectors:
+            c.join(timeout=30)
+        if driver is not None:
+            self.driver_counts = driver.ep.tap.counts_by_name()
+            driver.close()
+        else:
+            self.driver_counts = {}
+
+    def _finish_record(self, rec) -> None:
+        try:
+            st = {"vehicle": self.sink.stats.get("vehicle", {}),
+                  "controller": self.sink.stats.get("controller", {}),
+                  "driver": {"counts": self.driver_counts}, "run": self.result,
+                  "errors": self.sink.errors,
+                  "exit_codes": {k: p.returncode for k, p in self.procs.items()}}
+            self.stats = st
+            with self.sink.lock:
+                if not rec.closed:
+                    rec.add_metadata("quadftc.link.stats",
+                                     {k: json.dumps(v) for k, v in st.items()})
+        finally:
+            with self.sink.lock:
+                rec.close()
+
+
+def flight_counts(stats: dict) -> dict[str, int]:
+    """Frames per MCAP raw topic as the processes counted them (vehicle, controller, driver)."""
+    out = {}
+    for proc in ("vehicle", "controller", "driver"):
+        for k, n in stats.get(proc, {}).get("counts", {}).items():
+            link, d = k.split("/")
+            out[f"/{link}/{d}/raw"] = out.get(f"/{link}/{d}/raw", 0) + n
+    return out
+
+
+def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=False, speed=1.0,
+                gcs="none", steps=None, quiet=False, progress=True, report=True) -> dict:
+    path = resolve_scenario(scenario_arg)
+    sc = load_scenario(path)
+    out_dir = Path(out) / sc.name
+    logs, results = {}, {}
+    from .flightlog import load_flightlog
+    for law in laws:
+        f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress)
+        mcap = f.fly()
+        st = f.stats
+        v = st["vehicle"]
+        results[law] = {"mcap": str(mcap), **f.result,
+                        "vehicle": {k: v.get(k) for k in ("steps", "resends", "stale", "late",
+                                                          "refused")}}
+        if progress:
+            print(f"[{law}] {mcap}: {f.result.get('steps_per_s', 0):.0f} steps/s, "
+                  f"resends {v.get('resends')}, late {v.get('late')}, refused "
+                  f"{v.get('refused')}", file=sys.stderr, flush=True)
+        logs[law] = load_flightlog(mcap, sc, law)
+    if report and logs:
+        from ..analysis import compare
+        compare.report(sc, logs, out_dir=out_dir, json_path=out_dir / "comparison.json")
+    return {"scenario": sc, "logs": logs, "results": results, "out_dir": out_dir}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="fly a scenario end to end over MAVLink/UDP",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario file or name in scenarios/ (default scenario2)")
+    p.add_argument("--law", default="all",
+                   help="all (nn_anftsmc, anftsmc, asmc, smc) or a comma-separated list")
+    p.add_argument("--preset", default="tuned", choices=("tuned", "paper"))
+    p.add_argument("--realtime", action="store_true", help="pace by the wall clock")
+    p.add_argument("--speed", type=float, default=None,
+                   help="real-time factor (implies --realtime)")
+    p.add_argument("--out", default="flights", help="output directory (default flights)")
+    p.add_argument("--gcs", default="udpout:127.0.0.1:14550",
+                   help="the vehicle's ground-station link, to watch a flight in QGC "
+                        "(default udpout:127.0.0.1:14550; 'none')")
+    p.add_argument("--steps", type=int, default=None, help="fly only this many steps")
+    p.add_argument("--no-report", action="store_true", help="skip the table and figures")
+    p.add_argument("--quiet", action="store_true", help="children's log lines off")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    laws = ALL_LAWS if args.law == "all" else tuple(x.strip() for x in args.law.split(",") if x)
+    bad = [x for x in laws if x not in ALL_LAWS]
+    if bad:
+        print(f"quadftc run: unknown law(s) {', '.join(bad)} (known: {', '.join(ALL_LAWS)})",
+              file=sys.stderr)
+        return 2
+    realtime = args.realtime or args.speed is not None
+    speed = 1.0 if args.speed is None else args.speed
+    if not 0.01 <= speed <= 1000:
+        print("quadftc run: --speed must be in [0.01, 1000]", file=sys.stderr)
+        return 2
+
+    def _term(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, _term)
+    try:
+        run_flights(args.scenario, laws, args.preset, args.out, realtime, speed, args.gcs,
+                    args.steps, args.quiet, True, not args.no_report)
+    except DriverError as e:
+        print(f"quadftc run: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+

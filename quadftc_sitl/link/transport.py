@@ -1,0 +1,353 @@
+"""Sockets, MAVLink framing and the recording tap, shared by the vehicle, controller and driver.
+
+:class:`Endpoint` opens a pymavlink-style connection string (``udpin:HOST:PORT``,
+``udpout:HOST:PORT``, ``udp:`` = ``udpin:``, ``tcp:HOST:PORT`` client, ``tcpin:HOST:PORT``
+server) with plain sockets, so the exact bytes of every frame sent and received are at hand for
+the flight record and the hot path stays short (no mavutil bookkeeping). ``udpin`` with port 0
+binds a free port; :attr:`Endpoint.url` then names the real one.
+
+:class:`Tap` forwards ``(kind, link, direction, sim_ns, wall_ns, payload)`` records of every frame
+over a reliable local stream (a Unix socket inherited from ``quadftc run``) to the process that
+owns the :class:`~quadftc_sitl.recording.recorder.FlightRecorder`. It buffers and writes with
+``sendall``: blocking back-pressure, never loss. Without a stream it only counts.
+"""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import select
+import socket
+import struct
+import sys
+import time
+
+from pymavlink.dialects.v20 import common as mavlink
+
+# -- recording stream records ----------------------------------------------------------------
+# header: kind u8, link u8, direction u8, pad, sim_ns i64, wall_ns i64, payload length u32
+REC_HEADER = struct.Struct("<BBBxqqI")
+K_FRAME, K_JSON, K_ROWSCHEMA, K_ROW, K_HELLO, K_STATS = 1, 2, 3, 4, 5, 6
+# Link names in the MCAP (topics /<link>/<tx|rx>/raw). Direction is from the viewpoint of the
+# process named in link/__init__.py's table (vehicle for sim/gcs/cmd, controller for sim_ctl,
+# the run driver for driver).
+LINKS = ("sim", "sim_ctl", "gcs", "cmd", "driver")
+LINK_ID = {n: i for i, n in enumerate(LINKS)}
+TX, RX = 0, 1
+DIRS = ("tx", "rx")
+
+_FLUSH_BYTES = 64 * 1024
+
+
+class Tap:
+    """Counts every frame per (link, direction) and, if given a stream, forwards it."""
+
+    def __init__(self, sock: socket.socket | None = None, flush_interval_s: float = 0.02):
+        self.sock = sock
+        self.buf = bytearray()
+        self.counts: dict[tuple[int, int], int] = {}
+        self.flush_interval_s = flush_interval_s
+        self._next_flush = time.monotonic() + flush_interval_s
+        self.broken = False
+
+    # Hot path: one struct.pack_into-free append per frame.
+    def frame(self, link: int, direction: int, sim_ns: int, data: bytes) -> None:
+        key = (link, direction)
+        self.counts[key] = self.counts.get(key, 0) + 1
+        if self.sock is not None:
+            self.buf += REC_HEADER.pack(K_FRAME, link, direction, sim_ns, time.time_ns(), len(data))
+            self.buf += data
+            if len(self.buf) >= _FLUSH_BYTES:
+                self.flush()
+
+    def record(self, kind: int, sim_ns: int, payload: bytes, link: int = 0) -> None:
+        if self.sock is not None:
+            self.buf += REC_HEADER.pack(kind, link, 0, sim_ns, time.time_ns(), len(payload))
+            self.buf += payload
+            if len(self.buf) >= _FLUSH_BYTES:
+                self.flush()
+
+    def json(self, topic: str, obj: dict, sim_ns: int) -> None:
+        self.record(K_JSON, sim_ns, topic.encode() + b"\n" + json.dumps(obj).encode())
+
+    def flush(self) -> None:
+        if self.sock is None or not self.buf or self.broken:
+            self.buf.clear()
+            return
+        try:
+            self.sock.sendall(self.buf)
+        except OSError:
+            # The recorder is gone (parent died): nothing to keep the records for.
+            self.broken = True
+        self.buf.clear()
+
+    def maybe_flush(self, now: float) -> None:
+        if now >= self._next_flush:
+            self._next_flush = now + self.flush_interval_s
+            self.flush()
+
+    def counts_by_name(self) -> dict[str, int]:
+        return {f"{LINKS[l]}/{DIRS[d]}": n for (l, d), n in sorted(self.counts.items())}
+
+    def close(self, stats: dict | None = None) -> None:
+        if stats is not None:
+            self.record(K_STATS, 0, json.dumps(stats).encode())
+        self.flush()
+        if self.sock is not None:
+            try:
+                self.sock.shutdown(socket.SHUT_WR)
+                self.sock.close()
+            except OSError:
+                pass
+            self.sock = None
+
+
+def tap_from_fd(fd: int | None) -> Tap:
+    if fd is None or fd < 0:
+        return Tap(None)
+    s = socket.socket(fileno=fd)
+    s.setblocking(True)
+    return Tap(s)
+
+
+# -- connection strings ------------------------------------------------------------------------
+class EndpointError(ValueError):
+    pass
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    try:
+        kind, rest = url.split(":", 1)
+        host, port = rest.rsplit(":", 1)
+        port = int(port)
+    except ValueError:
+        raise EndpointError(f"bad connection string {url!r} (want udpin:HOST:PORT, "
+                            "udpout:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT)") from None
+    kind = {"udp": "udpin"}.get(kind, kind)
+    if kind not in ("udpin", "udpout", "tcp", "tcpin") or not 0 <= port <= 65535:
+        raise EndpointError(f"bad connection string {url!r}")
+    return kind, host or "127.0.0.1", port
+
+
+def new_mav(src_system: int, src_component: int) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    mav.robust_parsing = True
+    return mav
+
+
+def _reset_parser(mav) -> None:
+    """Datagrams are whole frames: drop a left-over partial frame (garbage) before the next."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+
+
+class Endpoint:
+    """One MAVLink link over UDP or TCP, with its own sequence numbers and parser."""
+
+    def __init__(self, url: str, link: str, tap: Tap, src_system: int = 1, src_component: int = 1,
+                 telemetry: bool = True):
+        self.kind, self.host, self.port = parse_url(url)
+        self.link = LINK_ID[link]
+        self.name = link
+        self.tap = tap
+        self.telemetry = telemetry   # vehicle: send the periodic stream here (GCS) or not (cmd)
+        self.mav = new_mav(src_system, src_component)
+        self.peer = None
+        self.stream = self.kind in ("tcp", "tcpin")
+        self.listener = None
+        self.sock = None
+        self.send_errors = 0
+        self.last_rx = 0.0
+        if self.kind == "udpin":
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind((self.host, self.port))
+            self.port = self.sock.getsockname()[1]
+        elif self.kind == "udpout":
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.bind(("0.0.0.0" if self.host not in ("127.0.0.1", "localhost")
+                            else "127.0.0.1", 0))
+            self.peer = (socket.gethostbyname(self.host), self.port)
+        elif self.kind == "tcpin":
+            self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.listener.bind((self.host, self.port))
+            self.listener.listen(1)
+            self.listener.setblocking(False)
+            self.port = self.listener.getsockname()[1]
+        else:  # tcp client: connect, retrying for a while (the server may start later)
+            deadline = time.monotonic() + 10.0
+            while True:
+                try:
+                    self.sock = socket.create_connection((self.host, self.port), timeout=1.0)
+                    break
+                except OSError:
+                    if time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.1)
+            self._tcp_setup()
+        if self.sock is not None:
+            self.sock.setblocking(False)
+            if not self.stream:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+
+    def _tcp_setup(self) -> None:
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock.setblocking(False)
+
+    @property
+    def url(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+    def fileno(self) -> int:
+        if self.sock is not None:
+            return self.sock.fileno()
+        return self.listener.fileno()
+
+    # -- sending ----------------------------------------------------------------------------
+    def send(self, msg, sim_ns: int) -> bytes | None:
+        """Pack ``msg`` (a pymavlink message object) with this link's ids and sequence, send it."""
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 255
+        self.send_bytes(buf, sim_ns)
+        return buf
+
+    def send_bytes(self, buf: bytes, sim_ns: int) -> bool:
+        try:
+            if self.stream:
+                if self.sock is None:
+                    return False
+                self.sock.setblocking(True)
+                try:
+                    self.sock.sendall(buf)
+                finally:
+                    self.sock.setblocking(False)
+            else:
+                if self.peer is None:
+                    return False   # udpin before anyone talked to us: nowhere to send
+                self.sock.sendto(buf, self.peer)
+        except OSError as e:
+            self.send_errors += 1
+            if self.stream and e.errno in (errno.EPIPE, errno.ECONNRESET):
+                self._drop_tcp()
+            return False
+        self.tap.frame(self.link, TX, sim_ns, buf)
+        return True
+
+    # -- receiving --------------------------------------------------------------------------
+    def wait(self, timeout: float) -> bool:
+        """Block up to ``timeout`` s until something can be read."""
+        if timeout <= 0:
+            return True
+        try:
+            r, _, _ = select.select([self.fileno()], [], [], timeout)
+        except (OSError, ValueError):
+            return False
+        return bool(r)
+
+    def recv(self, sim_ns: int) -> list:
+        """Everything available now (non-blocking): decoded messages, each frame recorded."""
+        if self.listener is not None and self.sock is None:
+            try:
+                s, _ = self.listener.accept()
+            except OSError:
+                return []
+            self.sock = s
+            self._tcp_setup()
+        if self.sock is None:
+            return []
+        out = []
+        mav = self.mav
+        tap = self.tap
+        for _ in range(64):
+            try:
+                if self.stream:
+                    data = self.sock.recv(65536)
+                    if not data:
+                        self._drop_tcp()
+                        break
+                else:
+                    data, addr = self.sock.recvfrom(65536)
+                    if self.kind == "udpin":
+                        self.peer = addr
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            self.last_rx = time.monotonic()
+            if self.stream:
+                msgs = mav.parse_buffer(data) or []
+                for m in msgs:
+                    if m.get_msgId() >= 0:
+                        tap.frame(self.link, RX, sim_ns, bytes(m.get_msgbuf()))
+                out.extend(m for m in msgs if m.get_msgId() >= 0)
+            else:
+                tap.frame(self.link, RX, sim_ns, data)
+                try:
+                    msgs = mav.parse_buffer(data) or []
+                except Exception:
+                    msgs = []
+                if mav.buf_len():
+                    _reset_parser(mav)
+                for m in msgs:
+                    if m.get_msgId() >= 0:
+                        out.append(m)
+        return out
+
+    def _drop_tcp(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+        self.sock = None
+        _reset_parser(self.mav)
+
+    def close(self) -> None:
+        for s in (self.sock, self.listener):
+            if s is not None:
+                try:
+                    s.close()
+                except OSError:
+                    pass
+
+
+# -- small helpers -------------------------------------------------------------------------
+def statustext_messages(severity: int, text: str) -> list:
+    """STATUSTEXT message(s) for ``text``: one if it fits in 50 chars, else MAVLink 2 chunks."""
+    raw = text.encode("utf-8", errors="replace")
+    if len(raw) <= 50:
+        return [mavlink.MAVLink_statustext_message(severity, raw, 0, 0)]
+    statustext_messages.seq = getattr(statustext_messages, "seq", 0) % 65535 + 1
+    chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+    if len(chunks[-1]) == 50:
+        chunks.append(b"")   # a full last chunk is followed by an empty one (terminator)
+    return [mavlink.MAVLink_statustext_message(severity, c, statustext_messages.seq, i)
+            for i, c in enumerate(chunks)]
+
+
+def param_name(m) -> str:
+    pid = m.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode("ascii", errors="replace")
+    return pid.split("\x00", 1)[0]
+
+
+class ParentWatch:
+    """Exit when the parent dies: PR_SET_PDEATHSIG on Linux, and polling os.getppid()."""
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled
+        self.ppid = os.getppid()
+        if enabled and sys.platform.startswith("linux"):
+            try:
+                import ctypes
+                import signal
+                libc = ctypes.CDLL(None, use_errno=True)
+                libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)   # PR_SET_PDEATHSIG
+            except Exception:
+                pass
+
+    def parent_gone(self) -> bool:
+        return self.enabled and os.getppid() != self.ppid
