@@ -1,0 +1,336 @@
+"""``quadftc compare``: fly every law on a scenario in process, print tables, write JSON and figures.
+
+The numbers come from :func:`report`, which takes FlightLogs from anywhere: this command flies
+them with :func:`quadftc_sitl.core.sim.simulate`; ``quadftc run`` (two-process SITL) and
+``quadftc report FLIGHT.mcap`` rebuild them from recordings and call the same function, so the
+same flight gives the same table.
+
+A law may be given as ``NAME@PRESET`` to fly it with another preset than ``--preset``, e.g.
+``--laws nn_anftsmc nn_anftsmc@paper smc`` (the label in tables and figures is the same string).
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .metrics import (AXES, DEFAULT_BAND_RAD, DEFAULT_SKIP_S, flight_metrics,
+                      post_fault_rmse)
+
+DEFAULT_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
+TITLES = {"nn_anftsmc": "NN-ANFTSMC", "anftsmc": "ANFTSMC", "asmc": "ASMC", "smc": "SMC"}
+
+
+def title(label: str) -> str:
+    name, _, preset = label.partition("@")
+    t = TITLES.get(name, name)
+    return f"{t} ({preset})" if preset else t
+
+
+# --------------------------------------------------------------------------------- flying
+
+def fly(scenario, laws=DEFAULT_LAWS, preset: str = "tuned", steps: int | None = None,
+        stream=sys.stdout) -> dict:
+    """Fly each law (``NAME`` or ``NAME@PRESET``) on ``scenario``; one progress line per law."""
+    from ..core.sim import simulate
+    logs = {}
+    n = scenario.steps if steps is None else min(steps, scenario.steps)
+    for label in laws:
+        name, _, p = label.partition("@")
+        t0 = time.perf_counter()
+        log = simulate(scenario, name, p or preset, steps=n)
+        log.law = label
+        logs[label] = log
+        if stream is not None:
+            print(f"  flew {title(label):<22} preset {p or preset:<6} "
+                  f"{n * scenario.dt_s:6.1f} s simulated in {time.perf_counter() - t0:5.1f} s "
+                  f"wall", file=stream, flush=True)
+    return logs
+
+
+# --------------------------------------------------------------------------------- tables
+
+def _mrad(x) -> str:
+    return "     -  " if x is None or not math.isfinite(x) else f"{1e3 * x:8.3f}"
+
+
+def _rec(x) -> str:
+    return "    n.r." if x is None else f"{x:8.2f}"
+
+
+def format_law_table(m: dict) -> str:
+    """One law's table: one row per window."""
+    lines = [f"{title(m['law'])}  [{m['scenario']}]",
+             f"  {'window':<16}{'t0':>6}{'t1':>6} |{'RMSE r':>8}{'p':>8}{'y':>8} |"
+             f"{'max r':>8}{'p':>8}{'y':>8} |{'recov r':>8}{'p':>8}{'y':>8} |"
+             f" {'TV/s':>8} {'rms u':>7} {'sat%':>5}"]
+    for w in m["windows"]:
+        rec = w.get("recovery_s")
+        ef = w["effort"]
+        sat = ef.get("sat_frac")
+        lines.append(
+            f"  {w['label']:<16}{w['t0']:6.1f}{w['t1']:6.1f} |"
+            + "".join(_mrad(x) for x in w["rmse"]) + " |"
+            + "".join(_mrad(x) for x in w["max_abs"]) + " |"
+            + ("".join(_rec(x) for x in rec) if rec else "       -" * 3) + " |"
+            + f" {ef['tv_per_s_total']:8.1f} {ef['rms_total']:7.1f} "
+            + (f"{100 * sat:5.1f}" if sat is not None else "   - "))
+    ef = m["effort"]
+    lines.append(f"  whole flight after {m['skip_s']:g} s: RMSE "
+                 + " ".join(f"{a} {_mrad(x).strip()}" for a, x in zip(AXES, m["rmse"]))
+                 + f" mrad; TV {ef['tv_per_s_total']:.1f} /s (per motor "
+                 + ", ".join(f"{x:.1f}" for x in ef["tv_per_s"]) + "); RMS u "
+                 + ", ".join(f"{x:.1f}" for x in ef["rms"]))
+    return "\n".join(lines)
+
+
+def summary(results: dict) -> dict:
+    """Side-by-side numbers: per window × axis the RMSE of each law, post-fault RMSE, effort."""
+    laws = list(results)
+    out = {"laws": laws, "rows": []}
+    if not laws:
+        return out
+    first = results[laws[0]]
+    for wi, w in enumerate(first["windows"]):
+        for k, ax in enumerate(AXES):
+            vals = [results[L]["windows"][wi]["rmse"][k] if wi < len(results[L]["windows"])
+                    else None for L in laws]
+            out["rows"].append({"metric": f"RMSE {ax} {w['label']}", "unit": "rad",
+                                "values": vals})
+    pf = {L: post_fault_rmse(results[L]) for L in laws}
+    if any(v is not None for v in pf.values()):
+        for k, ax in enumerate(AXES):
+            out["rows"].append({"metric": f"RMSE {ax} all post-fault", "unit": "rad",
+                                "values": [pf[L][k] if pf[L] else None for L in laws]})
+    for wi, w in enumerate(first["windows"]):
+        if w["onset"] is None:
+            continue
+        for k, ax in enumerate(AXES):
+            out["rows"].append({"metric": f"recovery {ax} {w['label']}", "unit": "s",
+                                "values": [results[L]["windows"][wi].get("recovery_s", [None] * 3)[k]
+                                           for L in laws]})
+    out["rows"].append({"metric": "TV motors total", "unit": "1/s",
+                        "values": [results[L]["effort"]["tv_per_s_total"] for L in laws]})
+    out["rows"].append({"metric": "RMS motor command", "unit": "-",
+                        "values": [results[L]["effort"]["rms_total"] for L in laws]})
+    out["rows"].append({"metric": "RMS motor deviation (mean of 4)", "unit": "-",
+                        "values": [float(np.mean(results[L]["effort"]["rms_dev"])) for L in laws]})
+    out["rows"].append({"metric": "samples at a motor limit", "unit": "fraction",
+                        "values": [results[L]["effort"]["sat_frac"] for L in laws]})
+    return out
+
+
+def format_summary(s: dict) -> str:
+    laws = s["laws"]
+    w = max(12, *(len(title(L)) + 1 for L in laws)) if laws else 12
+    lines = [f"  {'metric':<34}{'unit':>6} " + "".join(f"{title(L):>{w}}" for L in laws)]
+    for r in s["rows"]:
+        unit = r["unit"]
+        vals = r["values"]
+        cells = []
+        lower_better = unit in ("rad", "s")
+        finite = [v for v in vals if v is not None and math.isfinite(v)]
+        best = min(finite) if finite and lower_better else None
+        for v in vals:
+            if v is None:
+                c = "n.r." if unit == "s" else "-"
+            elif unit == "rad":
+                c = f"{1e3 * v:.3f}"
+            elif unit == "s":
+                c = f"{v:.2f}"
+            elif unit == "fraction":
+                c = f"{100 * v:.1f}%"
+            else:
+                c = f"{v:.1f}"
+            if best is not None and v is not None and v == best and len(finite) > 1:
+                c += "*"
+            cells.append(f"{c:>{w}}")
+        shown = "mrad" if unit == "rad" else unit
+        lines.append(f"  {r['metric']:<34}{shown:>6} " + "".join(cells))
+    lines.append("  (* lowest; n.r. = not recovered inside the window)")
+    return "\n".join(lines)
+
+
+# -------------------------------------------------------------------------------- figures
+
+def _decimate(n: int, cap: int = 5000) -> slice:
+    return slice(None, None, max(1, n // cap))
+
+
+def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
+    """PNG figures like the paper's: attitude (Figs 2/5/8), errors (3/6/9), motors (4/7/10)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    labels = list(logs)
+    paths = []
+    pre = f"{name}_" if name else ""
+
+    def marks(ax):
+        for o in onsets:
+            ax.axvline(o, color="0.4", ls=":", lw=1)
+
+    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    ref_log = logs[labels[0]]
+    sl = _decimate(len(ref_log.t))
+    for k, ax in enumerate(axs):
+        ax.plot(ref_log.t[sl], ref_log.reference[sl, k], "k--", lw=1.5, label="reference")
+        for L in labels:
+            lg = logs[L]
+            s = _decimate(len(lg.t))
+            ax.plot(lg.t[s], lg.attitude[s, k], lw=1, label=title(L))
+        marks(ax)
+        ax.set_ylabel(f"{AXES[k]} (rad)")
+        ax.grid(alpha=0.3)
+    axs[0].legend(loc="upper right", fontsize=8, ncol=3)
+    axs[-1].set_xlabel("t (s)")
+    fig.suptitle(f"{name}: attitude tracking (faults dotted)")
+    fig.tight_layout()
+    p = out / f"{pre}attitude.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(str(p))
+
+    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for k, ax in enumerate(axs):
+        for L in labels:
+            lg = logs[L]
+            s = _decimate(len(lg.t))
+            ax.plot(lg.t[s], lg.error[s, k], lw=1, label=title(L))
+        marks(ax)
+        ax.set_ylabel(f"e {AXES[k]} (rad)")
+        ax.grid(alpha=0.3)
+        # the reaching transient at t = 0 would hide the post-fault errors: limit to after 5 s
+        vals = np.concatenate([np.abs(logs[L].error[logs[L].t > 5.0, k]) for L in labels])
+        if len(vals) and np.isfinite(vals).all():
+            lim = max(float(np.percentile(vals, 99.9)) * 1.2, 1e-4)
+            ax.set_ylim(-lim, lim)
+    axs[0].legend(loc="upper right", fontsize=8, ncol=3)
+    axs[-1].set_xlabel("t (s)")
+    fig.suptitle(f"{name}: tracking errors (y-range set by t > 5 s; faults dotted)")
+    fig.tight_layout()
+    p = out / f"{pre}errors.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(str(p))
+
+    fig, axs = plt.subplots(len(labels), 1, figsize=(10, 2.4 * len(labels) + 1), sharex=True,
+                            squeeze=False)
+    for ax, L in zip(axs[:, 0], labels):
+        lg = logs[L]
+        s = _decimate(len(lg.t), 20000)
+        for i in range(lg.motors.shape[1]):
+            ax.plot(lg.t[s], lg.motors[s, i], lw=0.6, label=f"u{i + 1}")
+        marks(ax)
+        ax.set_ylabel(title(L), fontsize=9)
+        ax.grid(alpha=0.3)
+    axs[0, 0].legend(loc="upper right", fontsize=8, ncol=4)
+    axs[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(f"{name}: motor commands u_i (faults dotted)")
+    fig.tight_layout()
+    p = out / f"{pre}motors.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(str(p))
+    return paths
+
+
+# --------------------------------------------------------------------------------- report
+
+def report(scenario, logs: dict, out_dir=None, json_path=None, stream=sys.stdout, *,
+           onsets=None, skip_s: float = DEFAULT_SKIP_S, band_rad: float = DEFAULT_BAND_RAD,
+           u_limits=None) -> dict:
+    """Tables (to ``stream``), JSON (to ``json_path``) and figures (into ``out_dir``).
+
+    ``scenario``: a :class:`~quadftc_sitl.scenario.Scenario` or None (then ``onsets`` come from
+    the logs' ``fault_times`` and ``u_limits`` from the argument). ``logs``: label -> FlightLog.
+    Only the logs' t, error, motors, attitude, reference and fault_times are read.
+    Returns the dict that is written as JSON.
+    """
+    if onsets is None:
+        if scenario is not None:
+            onsets = scenario.faults.onsets()
+        else:
+            first = next(iter(logs.values()), None)
+            onsets = list(first.fault_times) if first is not None else []
+    if u_limits is None and scenario is not None:
+        u_limits = (scenario.vehicle.u_min, scenario.vehicle.u_max)
+    name = scenario.name if scenario is not None else \
+        next((lg.scenario for lg in logs.values()), "")
+    results = {L: flight_metrics(lg, onsets, skip_s, band_rad, u_limits) for L, lg in logs.items()}
+    for L in results:
+        results[L]["law"] = L
+    out = dict(scenario=name, onsets=list(onsets), skip_s=skip_s, band_rad=band_rad,
+               units=dict(error="rad", time="s", tv="motor-command units per s"),
+               laws=results, summary=summary(results))
+    if stream is not None:
+        print(f"\n== {name}: fault onsets {', '.join(f'{o:g} s' for o in onsets) or 'none'};"
+              f" errors in mrad; pre-fault window skips the first {skip_s:g} s; recovery ="
+              f" time until |e| stays < {band_rad:g} rad ==", file=stream)
+        for m in results.values():
+            print(format_law_table(m), file=stream)
+        print("\nside by side:", file=stream)
+        print(format_summary(out["summary"]), file=stream, flush=True)
+    if out_dir is not None and logs:
+        out["figures"] = figures(logs, onsets, out_dir, name)
+        if stream is not None:
+            print("figures: " + ", ".join(out["figures"]), file=stream)
+    if json_path is not None:
+        p = Path(json_path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(out, indent=1, allow_nan=False), encoding="utf-8")
+        if stream is not None:
+            print(f"json: {p}", file=stream)
+    return out
+
+
+# ------------------------------------------------------------------------------------ CLI
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help="fly every law on a scenario in process and compare",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario file or name in scenarios/ (default scenario2)")
+    p.add_argument("--laws", nargs="+", default=list(DEFAULT_LAWS),
+                   help="laws, NAME or NAME@PRESET (default: all four); commas also accepted")
+    p.add_argument("--preset", default="tuned", help="gain preset: tuned or paper (default tuned)")
+    p.add_argument("--json", dest="json_path", default=None, help="write the numbers as JSON")
+    p.add_argument("--figures", default=None, help="directory for PNG figures")
+    p.add_argument("--steps", type=int, default=None, help="fly only this many steps")
+    p.add_argument("--skip", type=float, default=DEFAULT_SKIP_S,
+                   help=f"initial transient left out of the pre-fault window (s, default "
+                        f"{DEFAULT_SKIP_S:g})")
+    p.add_argument("--band", type=float, default=DEFAULT_BAND_RAD,
+                   help=f"recovery band on |error| (rad, default {DEFAULT_BAND_RAD:g})")
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    from ..controllers import LAWS, presets
+    from ..scenario import load_scenario, resolve_scenario
+    laws = [x for item in args.laws for x in item.split(",") if x]
+    known = presets()
+    for L in laws:
+        name, _, p = L.partition("@")
+        if name not in LAWS:
+            print(f"quadftc compare: unknown law '{name}' (known: {', '.join(LAWS)})",
+                  file=sys.stderr)
+            return 2
+        if (p or args.preset) not in known:
+            print(f"quadftc compare: unknown preset '{p or args.preset}' "
+                  f"(known: {', '.join(known)})", file=sys.stderr)
+            return 2
+    sc = load_scenario(resolve_scenario(args.scenario))
+    print(f"{sc.name}: {sc.description} ({sc.duration_s:g} s at {1 / sc.dt_s:g} Hz)", flush=True)
+    t0 = time.perf_counter()
+    logs = fly(sc, laws, args.preset, args.steps)
+    print(f"  all laws in {time.perf_counter() - t0:.1f} s", flush=True)
+    report(sc, logs, args.figures, args.json_path, skip_s=args.skip, band_rad=args.band)
+    return 0
