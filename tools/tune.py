@@ -1,0 +1,239 @@
+#!/usr/bin/env python3
+"""Fair, reproducible gain tuning for the four attitude laws; writes ``[tuned.*]`` in presets.toml.
+
+Protocol (the same for every law; docs/gains.md explains the why):
+
+* Flight: the first ``--seconds`` (default 15 s) of ``scenarios/nominal.toml`` -- no fault, no
+  disturbance, no model mismatch. Faults are never flown here. The only excitation an exact model
+  cannot cancel is the reaching phase from the level start to θd(0) = 0.13 rad, plus the float32
+  wire; so the cost measures how fast and how cleanly a law converges.
+* Budget: every law flies exactly the same number of grid points (72), deterministic: no random
+  numbers anywhere, so a re-run gives the same table.
+* Cost J: mean over roll, pitch, yaw of the attitude RMSE over the whole flight (from t = 0).
+* Constraints (the same numbers for every law):
+    - no motor command at a limit (u_min or u_max) at any step;
+    - peak motor deviation from hover |u_i - u_hover| <= PEAK_DEV (250, half the hover command):
+      the same effort budget for the transient;
+    - chattering: total variation of the four motor commands after the first 2 s,
+      Σ_i Σ_k |u_i[k+1] - u_i[k]| per second <= TV_CAP (30 /s; smooth tracking alone costs ~18 /s,
+      a boundary layer with K dt / φ > 2 or a bare sign() costs 1e3..1e6 /s);
+    - max |error| < 0.5 rad (did not lose the vehicle).
+* Choice: among the feasible points, those with J <= (1 + TOL) J_best (TOL = 10 %) are
+  "equally good at fault-free tracking"; of these the most robust is taken: the largest
+  value of the law's robustness gains (SMC: K; ASMC: γ; ANFTSMC: η̂(0); NN-ANFTSMC: μ1, then μ2),
+  then the lowest J. A law whose robustness gain hurts nominal tracking or chatters is held back
+  by the same rule as every other law.
+* Fixed (chosen, not tuned, the same for both NFTSM laws): α = 2, λ1 = 1, p = 30, l = 20
+  (paper), z2_floor = 1e-3 rad/s; ϑ = 1e-4 (paper). ASMC: K̂(0) = 1 and K_max = φ / dt, the
+  discrete-time stability bound K dt / φ <= 1 (READING.md: > 2 is unstable) applied to the
+  adapted gain, because nothing else stops K̂ from climbing into that region.
+  NN-ANFTSMC: 5 nodes, σ = 7.5, centres 0.5 (paper; with inputs of order 0.1 rad this is an
+  adaptive bias), η̂(0) = 1, ĥ(0) = I (nominal model), projection ĥ ∈ [0.5 I, 20 I].
+
+Usage:  python tools/tune.py [--seconds 15] [--jobs 2] [--write] [--laws smc,asmc,...]
+Without --write it prints the table and the TOML it would write.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from quadftc_sitl.controllers import PRESETS_FILE  # noqa: E402
+from quadftc_sitl.core.sim import simulate  # noqa: E402
+from quadftc_sitl.scenario import load_scenario  # noqa: E402
+
+SCENARIO = REPO / "scenarios" / "nominal.toml"
+PEAK_DEV = 250.0
+TV_CAP = 30.0
+TV_FROM_S = 2.0
+MAX_ERR = 0.5
+TOL = 0.10
+
+DT = 0.001  # nominal.toml's dt_s; K_max = φ / dt for ASMC
+
+FIXED_NFTSM = dict(alpha=2.0, lambda1=1.0, p=30.0, l=20.0, z2_floor=1e-3, theta=1e-4)
+
+# law -> (fixed gains, {gain: grid values}, robustness key gains in priority order).
+# Every grid has 72 points.
+GRIDS = {
+    "smc": (dict(), {"lambda": [5.0, 10.0, 20.0],
+                     "K": [25.0, 50.0, 100.0, 200.0, 400.0, 800.0],
+                     "boundary": [0.05, 0.1, 0.2, 0.5]}, ("K",)),
+    "asmc": (dict(K0=1.0), {"lambda": [5.0, 10.0, 20.0],
+                            "gamma": [1.0, 10.0, 100.0, 1e3, 1e4, 1e5],
+                            "boundary": [0.05, 0.1, 0.2, 0.5]}, ("gamma",)),
+    "anftsmc": (dict(FIXED_NFTSM), {"c1": [2.0, 5.0, 10.0], "lambda2": [0.1, 0.5],
+                                    "eta0": [10.0, 25.0, 50.0, 100.0, 200.0, 400.0],
+                                    "boundary": [0.02, 0.1]}, ("eta0",)),
+    "nn_anftsmc": (dict(FIXED_NFTSM, eta0=1.0, sigma=7.5, centre_lo=0.5, centre_hi=0.5,
+                        nodes=5.0, h_min_ratio=0.5, h_max_ratio=20.0),
+                   {"c1": [2.0, 5.0, 10.0], "lambda2": [0.1, 0.5],
+                    "mu1": [1e3, 1e4, 1e5], "mu2": [1e-4, 1e-2],
+                    "boundary": [0.02, 0.1]}, ("mu1", "mu2")),
+}
+
+
+def derived(law: str, gains: dict) -> dict:
+    """Gains that follow from others by a stated rule."""
+    if law == "asmc":
+        return {"K_max": gains["boundary"] / DT}
+    return {}
+
+
+def points(law: str) -> list[dict]:
+    fixed, grid, _ = GRIDS[law]
+    names = list(grid)
+    out = []
+    for vals in itertools.product(*(grid[n] for n in names)):
+        g = dict(fixed)
+        g.update(zip(names, vals))
+        g.update(derived(law, g))
+        out.append(g)
+    return out
+
+
+def evaluate(args) -> dict:
+    """Fly one grid point; return cost and constraint numbers."""
+    law, gains, seconds = args
+    sc = load_scenario(SCENARIO)
+    steps = int(round(seconds / sc.dt_s))
+    t0 = time.perf_counter()
+    try:
+        log = simulate(sc, law, "tuned", steps=steps, **gains)
+    except (ValueError, OverflowError) as e:  # a gain set the law refuses
+        return dict(law=law, gains=gains, ok=False, why=f"refused: {e}", J=math.inf)
+    e, u, t = log.error, log.motors, log.t
+    v = sc.vehicle
+    hover = v.hover_u
+    J = float(np.mean(np.sqrt(np.mean(e ** 2, axis=0))))
+    tol = 1e-6 * (v.u_max - v.u_min)
+    sat = bool(np.any((u <= v.u_min + tol) | (u >= v.u_max - tol)))
+    peak = float(np.max(np.abs(u - hover)))
+    m = t >= TV_FROM_S
+    tv = float(np.sum(np.abs(np.diff(u[m], axis=0))) / (t[m][-1] - t[m][0]))
+    emax = float(np.max(np.abs(e)))
+    why = []
+    if not np.isfinite(J) or emax >= MAX_ERR:
+        why.append(f"max|e| {emax:.3g} rad")
+    if sat:
+        why.append("motor at limit")
+    if peak > PEAK_DEV:
+        why.append(f"peak dev {peak:.0f}")
+    if tv > TV_CAP:
+        why.append(f"TV {tv:.3g}/s")
+    return dict(law=law, gains=gains, ok=not why, why=", ".join(why) or "ok", J=J, peak=peak,
+                tv=tv, emax=emax, wall=time.perf_counter() - t0)
+
+
+def choose(law: str, results: list[dict]) -> dict | None:
+    feas = [r for r in results if r["ok"]]
+    if not feas:
+        return None
+    best = min(r["J"] for r in feas)
+    near = [r for r in feas if r["J"] <= (1 + TOL) * best]
+    keys = GRIDS[law][2]
+    near.sort(key=lambda r: (tuple(-r["gains"][k] for k in keys), r["J"]))
+    pick = dict(near[0])
+    pick["J_best"] = best
+    pick["n_feasible"] = len(feas)
+    pick["n_near"] = len(near)
+    return pick
+
+
+def _fmt(v: float) -> str:
+    return f"{v:g}" if v != int(v) or abs(v) >= 1e5 else f"{v:.1f}"
+
+
+def presets_text(picks: dict[str, dict], seconds: float, stamp: str) -> str:
+    """presets.toml with the paper section kept verbatim and [tuned.*] regenerated."""
+    old = PRESETS_FILE.read_text(encoding="utf-8")
+    head = old.split("# ---- tuned", 1)[0].rstrip() + "\n\n"
+    lines = [f"# ---- tuned: written by tools/tune.py on {stamp} "
+             f"(python tools/tune.py --seconds {seconds:g} --write).",
+             "# Fault-free nominal.toml only, first "
+             f"{seconds:g} s; same 72-point budget per law; cost = mean attitude RMSE;",
+             f"# constraints: no motor at a limit, |u - hover| <= {PEAK_DEV:g}, "
+             f"TV after {TV_FROM_S:g} s <= {TV_CAP:g} /s;",
+             f"# choice: most robust gains within {TOL:.0%} of the best cost. See docs/gains.md."]
+    for law in ("nn_anftsmc", "anftsmc", "asmc", "smc"):
+        p = picks.get(law)
+        lines.append("")
+        lines.append(f"[tuned.{law}]")
+        if p is None:
+            lines.append("# no feasible point: code defaults")
+            continue
+        lines.append(f"# J = {p['J']:.5g} rad (best feasible {p['J_best']:.5g}); "
+                     f"{p['n_feasible']}/72 feasible, {p['n_near']} within {TOL:.0%}")
+        for k, v in p["gains"].items():
+            lines.append(f"{k} = {_fmt(float(v))}")
+    return head + "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=15.0, help="flight length (s)")
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--laws", default=",".join(GRIDS))
+    ap.add_argument("--write", action="store_true", help="write [tuned.*] into presets.toml")
+    ap.add_argument("--dump", default=None, help="write every grid point's numbers as JSON here")
+    a = ap.parse_args(argv)
+    laws = [x for x in a.laws.split(",") if x]
+    picks: dict[str, dict] = {}
+    every: dict[str, list] = {}
+    t_all = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=a.jobs) as ex:
+        for law in laws:
+            t0 = time.perf_counter()
+            pts = points(law)
+            res = list(ex.map(evaluate, [(law, g, a.seconds) for g in pts]))
+            p = choose(law, res)
+            every[law] = res
+            picks[law] = p
+            nf = sum(r["ok"] for r in res)
+            print(f"{law:<11} {len(pts)} flights in {time.perf_counter() - t0:5.1f} s, "
+                  f"{nf} feasible", flush=True)
+            reasons: dict[str, int] = {}
+            for r in res:
+                if not r["ok"]:
+                    for w in r["why"].split(", "):
+                        reasons[w.split(" ")[0]] = reasons.get(w.split(" ")[0], 0) + 1
+            if reasons:
+                print("            refused: " + ", ".join(f"{k} x{v}" for k, v in
+                                                          sorted(reasons.items())))
+            if p is None:
+                print("            no feasible point")
+            else:
+                tuned = {k: p["gains"][k] for k in GRIDS[law][1]}
+                print(f"            pick {tuned}  J = {p['J']:.5g} (best {p['J_best']:.5g}), "
+                      f"peak dev {p['peak']:.0f}, TV {p['tv']:.1f}/s")
+    if a.write and set(laws) != set(GRIDS):
+        print("tune.py: --write needs every law tuned in one run (no --laws)", file=sys.stderr)
+        return 2
+    if a.dump:
+        Path(a.dump).write_text(json.dumps(every, indent=1), encoding="utf-8")
+    stamp = _dt.date.today().isoformat()
+    text = presets_text(picks, a.seconds, stamp)
+    print(f"total {time.perf_counter() - t_all:.0f} s")
+    if a.write:
+        PRESETS_FILE.write_text(text, encoding="utf-8")
+        print(f"wrote {PRESETS_FILE}")
+    else:
+        print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
