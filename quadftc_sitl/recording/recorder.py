@@ -22,6 +22,13 @@ the process that owns the recorder, "rx" = received by it):
 ``json(topic, ...)``
     free-form JSON channels (controller state, events...), schema optional.
 
+Speed
+-----
+Whole, unsigned frames of known message types with finite floats (nearly all of
+the lockstep traffic) are decoded by :mod:`.fastdecode` (about 6 µs per frame in
+all instead of 25-30 µs; ``python -m quadftc_sitl.recording.bench``); everything
+else goes through pymavlink's parser as before.  Both write the same JSON values.
+
 Times
 -----
 ``log_time`` is *simulated* time in ns (given by the caller: the lockstep
@@ -40,7 +47,8 @@ Every other frame is stored byte-identical.
 
 Crash safety
 ------------
-The file is chunked (zstd when available).  On each write, if more than
+The file is chunked (1 MiB chunks, zstd level 1 by default; written by
+:class:`.mcapwriter.FastWriter`, the same layout as ``mcap.writer.Writer``).  On each write, if more than
 ``flush_interval_s`` of wall time (``time.monotonic``) passed since the last
 flush, the open chunk is closed and the file flushed to the OS (no fsync: we
 protect against the process dying, e.g. SIGKILL, not against power loss), so
@@ -62,6 +70,8 @@ from typing import Any
 from mcap.writer import CompressionType, IndexType, Writer
 from pymavlink.dialects.v20 import common as mavlink_dialect
 
+from .fastdecode import fast_decoder
+from .mcapwriter import FastWriter
 from .schemas import message_schema_bytes, message_to_json, schema_name
 
 __all__ = ["FlightRecorder", "RAW_ENCODING", "raw_topic", "message_topic"]
@@ -76,6 +86,9 @@ SETUP_SIGNING_ID = 256
 _KEY_PAYLOAD_START = 10
 _KEY_PAYLOAD_END = 42
 _V2_HEADER_LEN = 10
+
+DEFAULT_CHUNK_SIZE = 1024 * 1024
+DEFAULT_COMPRESSION = "zstd"
 
 _DUMPS = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
 
@@ -140,11 +153,28 @@ class _Decoder:
         return msgs
 
 
+class _Link:
+    """One (link, direction): its raw channel, pymavlink decoder and decoded channels."""
+
+    __slots__ = ("cid", "topic", "decoder", "msg")
+
+    def __init__(self, cid: int, topic: str) -> None:
+        self.cid = cid
+        self.topic = topic
+        self.decoder = _Decoder()
+        self.msg: dict[int, tuple[int, str]] = {}  # msgid -> (channel id, topic)
+
+
 class FlightRecorder:
     """Records MAVLink frames and JSON data into a chunked, indexed MCAP file.
 
     Thread-safe (one lock around each call), so an rx thread and a tx path
     may share one recorder.
+
+    ``compression`` of the chunks: ``"zstd"`` (default, level 1), ``"lz4"`` or ``""``
+    (none); ``chunk_size`` in bytes before compression.  ``legacy=True`` records as the
+    first version did (pymavlink's parser for every frame, float64 digits for float32
+    fields, ``mcap.writer.Writer`` with zstd level 3): only for benchmarks and tests.
     """
 
     def __init__(
@@ -154,31 +184,40 @@ class FlightRecorder:
         flush_interval_s: float = 1.0,
         profile: str = "",
         library: str = "quadftc-sitl",
-        chunk_size: int = 512 * 1024,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        compression: str = DEFAULT_COMPRESSION,
+        legacy: bool = False,
     ) -> None:
         self.path = os.fspath(path)
         self._lock = threading.Lock()
         self.flush_interval_s = float(flush_interval_s)
+        self.legacy = bool(legacy)
         self._file = open(self.path, "wb")
-        self._writer = Writer(
-            self._file,
-            chunk_size=chunk_size,
-            compression=_compression(),
-            index_types=IndexType.ALL,
-            enable_crcs=True,
-        )
+        self._writer: Any
+        if self.legacy:
+            self._writer = Writer(
+                self._file,
+                chunk_size=512 * 1024,
+                compression=_compression(),
+                index_types=IndexType.ALL,
+                enable_crcs=True,
+            )
+        else:
+            self._writer = FastWriter(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile=profile, library=library)
         self._flush_stream()  # header on disk at once: even a tiny file is recognisable
         self._last_flush = time.monotonic()
         self._closed = False
+        self._ok = True  # not closed and no write error: the hot path tests this only
         self.write_error: BaseException | None = None
         self.internal_errors = 0  # bugs caught in frame(); the raw frame is still written
         self.flush_count = 0  # number of periodic/explicit flushes done (tests, monitoring)
+        self._fast = None if self.legacy else fast_decoder()
+        self._short_floats = not self.legacy
 
         self._counts: dict[str, int] = {}
         # Caches so the hot path does no string building or registration work.
-        self._raw_links: dict[tuple[str, str], tuple[int, str, _Decoder]] = {}
-        self._msg_channels: dict[tuple[str, str, str], tuple[int, str]] = {}
+        self._links: dict[tuple[str, str], _Link] = {}
         self._json_channels: dict[str, int] = {}
         self._schema_ids: dict[str, int] = {}  # schema name -> id
         self.undecodable: dict[str, int] = {}  # raw topic -> frames with no decodable message
@@ -192,10 +231,10 @@ class FlightRecorder:
             self._schema_ids[name] = sid
         return sid
 
-    def _raw_link(self, link: str, direction: str) -> tuple[int, str, _Decoder]:
-        """(channel id, topic, decoder) of a link/direction, created on first use."""
+    def _raw_link(self, link: str, direction: str) -> _Link:
+        """The raw channel and decoder of a link/direction, created on first use."""
         key = (link, direction)
-        entry = self._raw_links.get(key)
+        entry = self._links.get(key)
         if entry is None:
             topic = raw_topic(link, direction)
             cid = self._writer.register_channel(
@@ -204,35 +243,36 @@ class FlightRecorder:
                 schema_id=0,
                 metadata={"link": link, "direction": direction, "format": RAW_FORMAT},
             )
-            entry = self._raw_links[key] = (cid, topic, _Decoder())
+            entry = self._links[key] = _Link(cid, topic)
             self._counts[topic] = 0
             self.undecodable[topic] = 0
         return entry
 
-    def _msg_channel(self, link: str, direction: str, msg: Any) -> tuple[int, str]:
-        key = (link, direction, msg.msgname)
-        entry = self._msg_channels.get(key)
+    def _msg_channel(self, link: str, direction: str, ln: _Link, cls: Any) -> tuple[int, str]:
+        """(channel id, topic) of a message type on a link, created on first use."""
+        entry = ln.msg.get(cls.id)
         if entry is None:
-            topic = message_topic(link, direction, msg.msgname)
-            sid = self._schema_id(schema_name(msg), message_schema_bytes(msg))
+            topic = message_topic(link, direction, cls.msgname)
+            sid = self._schema_id(schema_name(cls), message_schema_bytes(cls))
             cid = self._writer.register_channel(
                 topic=topic,
                 message_encoding="json",
                 schema_id=sid,
-                metadata={"link": link, "direction": direction, "msgid": str(msg.id)},
+                metadata={"link": link, "direction": direction, "msgid": str(cls.id)},
             )
-            entry = self._msg_channels[key] = (cid, topic)
+            entry = ln.msg[cls.id] = (cid, topic)
             self._counts[topic] = 0
         return entry
 
     # ------------------------------------------------------------ writing
     def _usable(self) -> bool:
-        return not self._closed and self.write_error is None
+        return self._ok
 
     def _failed(self, exc: BaseException) -> None:
         # Disk full, file gone...: the simulation must go on, so stop
         # recording (once, loudly) instead of raising into the lockstep loop.
         self.write_error = exc
+        self._ok = False
         log.error("flight recorder %s: write failed, recording stopped: %r", self.path, exc)
 
     def _frame_unlocked(
@@ -243,8 +283,12 @@ class FlightRecorder:
         log_time_ns: int,
         wall_time_ns: int | None = None,
     ) -> None:
-        """Record one raw frame (and its decoded message(s)).  Never raises."""
-        if not self._usable():
+        """Record one raw frame (and its decoded message(s)).  Never raises.
+
+        The general path: first frame of a link or message type, and every frame the
+        fast decoder (:mod:`.fastdecode`) declines, which pymavlink's parser then decodes.
+        :meth:`frame` has the short path for the rest."""
+        if not self._ok:
             return
         if wall_time_ns is None:
             wall_time_ns = time.time_ns()
@@ -254,41 +298,46 @@ class FlightRecorder:
         # frame: anything failing here leaves ``jsons`` empty.
         jsons: list = []
         try:
-            raw_cid, rtopic, decoder = self._raw_link(link, direction)
+            ln = self._raw_link(link, direction)
         except OSError as exc:
             self._failed(exc)
             return
         except Exception as exc:
             self._internal_error(exc)
             return
+        rtopic = ln.topic
         try:
-            good = 0
-            for m in decoder.decode(raw):
-                # MAVLink_bad_data / MAVLink_unknown carry negative header ids
-                mid = m.get_msgId()
-                if mid < 0:
-                    if mid == mavlink_dialect.MAVLINK_MSG_ID_UNKNOWN:
-                        self.unknown[rtopic] = self.unknown.get(rtopic, 0) + 1
-                    continue
-                good += 1
-                d = message_to_json(m)
-                if mid == SETUP_SIGNING_ID:
-                    d["secret_key"] = [0] * 32
-                    raw = _blank_signing_key(raw, m)
-                jsons.append((m, _DUMPS(d).encode()))
-            if not good:
-                self.undecodable[rtopic] += 1
-                raw = _blank_undecoded_signing(raw)
+            r = self._fast(raw) if self._fast is not None else None
+            if r is not None:
+                jsons.append((r[0].cls, r[2]))
+            else:
+                good = 0
+                for m in ln.decoder.decode(raw):
+                    # MAVLink_bad_data / MAVLink_unknown carry negative header ids
+                    mid = m.get_msgId()
+                    if mid < 0:
+                        if mid == mavlink_dialect.MAVLINK_MSG_ID_UNKNOWN:
+                            self.unknown[rtopic] = self.unknown.get(rtopic, 0) + 1
+                        continue
+                    good += 1
+                    d = message_to_json(m, self._short_floats)
+                    if mid == SETUP_SIGNING_ID:
+                        d["secret_key"] = [0] * 32
+                        raw = _blank_signing_key(raw, m)
+                    jsons.append((type(m), _DUMPS(d).encode()))
+                if not good:
+                    self.undecodable[rtopic] += 1
+                    raw = _blank_undecoded_signing(raw)
         except Exception as exc:  # a bug here must not take the simulation down
             self._internal_error(exc)
             jsons = []
             raw = _blank_undecoded_signing(raw)
         try:
             w = self._writer
-            w.add_message(raw_cid, log_time_ns, raw, wall_time_ns)
+            w.add_message(ln.cid, log_time_ns, raw, wall_time_ns)
             self._counts[rtopic] += 1
-            for m, payload in jsons:
-                cid, topic = self._msg_channel(link, direction, m)
+            for cls, payload in jsons:
+                cid, topic = self._msg_channel(link, direction, ln, cls)
                 w.add_message(cid, log_time_ns, payload, wall_time_ns)
                 self._counts[topic] += 1
             self._maybe_flush()
@@ -394,6 +443,7 @@ class FlightRecorder:
         if self._closed:
             return
         self._closed = True
+        self._ok = False
         try:
             if self.write_error is None:
                 stats = {f"messages:{t}": str(n) for t, n in self._counts.items()}
@@ -423,6 +473,37 @@ class FlightRecorder:
         """Record one raw frame (and its decoded message(s)).  Never raises.  See
         the module docstring for topics, times and SETUP_SIGNING blanking."""
         with self._lock:
+            # Short path (see .fastdecode): a known link, one whole unsigned frame of a
+            # message type already seen on it, finite floats.  Anything else, and any
+            # error, goes to _frame_unlocked, which handles every case.
+            ln = self._links.get((link, direction))
+            if ln is not None and self._ok and type(data) is bytes and self._fast is not None:
+                r = self._fast(data)
+                if r is not None:
+                    ch = ln.msg.get(r[0].msgid)
+                    if ch is not None:
+                        if wall_time_ns is None:
+                            wall_time_ns = time.time_ns()
+                        counts = self._counts
+                        try:
+                            add = self._writer.add_message
+                            add(ln.cid, log_time_ns, data, wall_time_ns)
+                            counts[ln.topic] += 1
+                            add(ch[0], log_time_ns, r[2], wall_time_ns)
+                            counts[ch[1]] += 1
+                        except OSError as exc:
+                            self._failed(exc)
+                            return
+                        except Exception as exc:
+                            self._internal_error(exc)
+                            return
+                        now = time.monotonic()
+                        if now - self._last_flush >= self.flush_interval_s:
+                            try:
+                                self._flush_now(now)
+                            except OSError as exc:
+                                self._failed(exc)
+                        return
             self._frame_unlocked(link, direction, data, log_time_ns, wall_time_ns)
 
     def json(self, topic: str, obj: dict, log_time_ns: int, wall_time_ns: int | None = None, schema: dict | None = None) -> None:

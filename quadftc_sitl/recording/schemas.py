@@ -20,6 +20,11 @@ Conventions (JSON Schema draft 2020-12, Foxglove-compatible):
   field and ``items`` (it ignores ``prefixItems``), and rejects the whole
   schema otherwise, so the Plot panel would get nothing.  A missing value
   shows as a gap in the plot;
+* ``float`` (float32 on the wire) values are written with 9 significant digits
+  (``float("%.9g" % v)``): that is exactly the float32 the frame carried (9 digits round-trip
+  any float32) without the 8 meaningless digits of its float64 ``repr``
+  (``0.1`` on the wire is ``0.100000001``, not ``0.10000000149011612``), and formatting it is
+  several times cheaper, which matters at 30k messages/s.  ``double`` fields keep ``repr``;
 * ``char[N]`` fields are strings (trailing NULs stripped, decoded as UTF-8
   with replacement characters; the raw frame keeps the exact bytes);
 * other arrays are JSON arrays of exactly N items;
@@ -166,12 +171,18 @@ def message_schema_bytes(msg_or_name: Any) -> bytes:
 # (thousands of messages per second) does no type dispatch on field types.
 
 
-_FLOAT = object()  # marker: scalar float, dropped when not finite
+_FLOAT = object()  # marker: scalar double, dropped when not finite
+_FLOAT32 = object()  # marker: scalar float32, dropped when not finite, 9 digits
 
 
 def _conv_float_list(v: Any) -> Any:
     isfinite = math.isfinite
     return [x if isfinite(x) else None for x in v]
+
+
+def _conv_float32_list(v: Any) -> Any:
+    isfinite = math.isfinite
+    return [float("%.9g" % x) if isfinite(x) else None for x in v]
 
 
 def _conv_str(v: Any) -> Any:
@@ -185,12 +196,14 @@ def _conv_list(v: Any) -> Any:
 
 
 @lru_cache(maxsize=None)
-def _converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any] | None], ...]:
+def _converters(cls: type, short_floats: bool = True) -> tuple[tuple[str, Callable[[Any], Any] | None], ...]:
     out = []
     for name, ftype, alen in _fields(cls):
         base = _base_type(ftype)
         if base == "char":
             conv: Callable[[Any], Any] | None = _conv_str
+        elif base == "float" and short_floats:
+            conv = _conv_float32_list if alen else _FLOAT32  # type: ignore[assignment]
         elif base in _FLOAT_TYPES:
             conv = _conv_float_list if alen else _FLOAT  # type: ignore[assignment]
         elif alen:
@@ -201,17 +214,21 @@ def _converters(cls: type) -> tuple[tuple[str, Callable[[Any], Any] | None], ...
     return tuple(out)
 
 
-def message_to_json(msg: Any) -> dict:
+def message_to_json(msg: Any, short_floats: bool = True) -> dict:
     """JSON-safe dict of a decoded pymavlink message; validates against
-    :func:`message_schema` of its type."""
+    :func:`message_schema` of its type.  ``short_floats=False``: float32 fields as
+    pymavlink's float64 values (the recorder before its fast path did that)."""
     d = {}
     isfinite = math.isfinite
-    for name, conv in _converters(type(msg)):
+    for name, conv in _converters(type(msg), short_floats):
         v = getattr(msg, name)
         if conv is None:
             d[name] = v
-        elif conv is _FLOAT:
+        elif conv is _FLOAT32:
             if isfinite(v):  # NaN/inf: leave the field out (see module docstring)
+                d[name] = float("%.9g" % v)
+        elif conv is _FLOAT:
+            if isfinite(v):
                 d[name] = v
         else:
             d[name] = conv(v)
