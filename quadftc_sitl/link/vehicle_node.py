@@ -144,6 +144,7 @@ class VehicleNode:
         self.handler_errors = 0
         self.steps_lockstep = 0
         self.last_command = None
+        self._deferred: list | None = None
         # telemetry schedule
         self.intervals = dict(DEFAULT_INTERVALS)
         self.next_send = {k: 0.0 for k in self.intervals}
@@ -172,6 +173,9 @@ class VehicleNode:
             print(f"vehicle: {text}", file=sys.stderr, flush=True)
 
     def statustext(self, severity: int, text: str, eps=None) -> None:
+        if self._deferred is not None:   # inside a command: said after its COMMAND_ACK
+            self._deferred.append((severity, text, eps))
+            return
         for ep in (self.gcs if eps is None else eps):
             for m in statustext_messages(severity, text):
                 ep.send(m, self.sim_ns)
@@ -335,17 +339,21 @@ class VehicleNode:
                                                   m.get_srcSystem(), m.get_srcComponent()),
                     self.sim_ns)
             return
+        self._deferred = []
         try:
             result, text = self.run_command(cmd, params, ep)
         except Exception as e:   # never crash on a command
             self.handler_errors += 1
             result, text = M.MAV_RESULT_FAILED, f"command {cmd} failed: {e}"
+        deferred, self._deferred = self._deferred, None
         self.last_command = (key, result)
         ep.send(M.MAVLink_command_ack_message(cmd, result, 0, 0, m.get_srcSystem(),
                                               m.get_srcComponent()), self.sim_ns)
         if text:
             sev = M.MAV_SEVERITY_INFO if result == M.MAV_RESULT_ACCEPTED else M.MAV_SEVERITY_ERROR
             self.statustext(sev, text, [ep])
+        for sev, txt, eps in deferred:
+            self.statustext(sev, txt, eps)
         if result == M.MAV_RESULT_ACCEPTED:
             self._after_ack(cmd, params, ep)
 
@@ -387,8 +395,6 @@ class VehicleNode:
             return A, ""
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return A, ""
-        if cmd == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            return A, ""
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid, us = p[0], p[1]
             if mid not in self.intervals or not math.isfinite(us):
@@ -404,16 +410,13 @@ class VehicleNode:
         return U, f"command {cmd} unsupported"
 
     def _requestable(self) -> set:
-        return {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, *self.intervals,
-                M.MAVLINK_MSG_ID_PROTOCOL_VERSION}
+        return {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, *self.intervals}
 
     def _after_ack(self, cmd, p, ep) -> None:
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             self.send_message(int(p[0]), [ep])
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self.send_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, [ep])
-        elif cmd == M.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            self.send_message(M.MAVLINK_MSG_ID_PROTOCOL_VERSION, [ep])
 
     def resume(self) -> None:
         k = self.plant.step_index
@@ -524,8 +527,6 @@ class VehicleNode:
             sw = (major << 24) | (minor << 16) | (patch << 8) | 0xFF   # FIRMWARE_VERSION_TYPE_OFFICIAL
             return M.MAVLink_autopilot_version_message(
                 CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x51FDC0DE, [0] * 18)
-        if mid == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-            return M.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)
         return None
 
     def telemetry(self, now: float) -> None:
@@ -566,7 +567,10 @@ class VehicleNode:
                     self.handle_gcs(ep, m)
                 except Exception as e:
                     self._handler_error(e)
-        self.telemetry(now)
+        try:
+            self.telemetry(now)
+        except Exception as e:
+            self._handler_error(e)
         if now - self.rtf_mark[0] >= 1.0:
             k = self.plant.step_index
             self.rtf = (k - self.rtf_mark[1]) * self.dt / (now - self.rtf_mark[0])

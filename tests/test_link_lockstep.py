@@ -1,0 +1,105 @@
+"""Two-process lockstep SITL (real processes, real UDP on 127.0.0.1): equals core.sim.simulate,
+faults land at their step, two runs are identical, and the MCAP holds every frame both ways."""
+import json
+
+import numpy as np
+import pytest
+
+from quadftc_sitl.core.sim import simulate
+from quadftc_sitl.link.flightlog import channel_counts, load_flightlog, metadata, read_topics
+from quadftc_sitl.link.run import flight_counts, run_flights
+from quadftc_sitl.scenario import load_scenario
+
+SCENARIO = """
+name = "linktest"
+duration_s = 1.0
+dt_s = 0.001
+vehicle = "{vehicle}"
+[reference]
+altitude_m = 10.0
+roll  = {{ amplitude_rad = 0.2,  frequency_hz = 0.1,  phase_rad = 0.0 }}
+pitch = {{ amplitude_rad = 0.15, frequency_hz = 0.07, phase_rad = 1.0472 }}
+yaw   = {{ amplitude_rad = 0.3,  frequency_hz = 0.04, phase_rad = 0.0 }}
+[uncertainty]
+inertia_mismatch = 0.10
+[disturbance]
+offset_rad_s2 = [0.1, 0.1, 0.1]
+[[fault]]
+t_s = 0.5
+motor = 4
+loss = 0.2
+end_s = 0.8004          # mid-step: takes effect on the first step starting at or after it
+[[fault]]
+t_s = 0.5
+motor = 2
+loss = 0.1
+"""
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    from quadftc_sitl.core.vehicle import DEFAULT_VEHICLE
+    d = tmp_path_factory.mktemp("lockstep")
+    path = d / "linktest.toml"
+    path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix()))
+    out = {}
+    for run in ("a", "b"):
+        r = run_flights(str(path), ["nn_anftsmc"], out=str(d / run), gcs="none", quiet=True,
+                        progress=False, report=False)
+        out[run] = r
+    return load_scenario(path), out
+
+
+def test_matches_in_process_simulation(flights):
+    sc, out = flights
+    ref = simulate(sc, "nn_anftsmc")
+    log = out["a"]["logs"]["nn_anftsmc"]
+    assert log.attitude.shape == ref.attitude.shape == (1000, 3)
+    assert np.max(np.abs(log.attitude - ref.attitude)) <= 1e-9
+    # what we aim for, and get: the same functions in the same order, bit for bit
+    assert np.array_equal(log.attitude, ref.attitude)
+    assert np.array_equal(log.motors, ref.motors)
+    assert np.array_equal(log.losses, ref.losses)
+    for k in ref.internals:
+        assert np.array_equal(log.internals[k], ref.internals[k]), k
+
+
+def test_faults_land_at_their_step(flights):
+    sc, out = flights
+    log = out["a"]["logs"]["nn_anftsmc"]
+    assert tuple(log.losses[499]) == (0.0, 0.0, 0.0, 0.0)
+    assert tuple(log.losses[500]) == (0.0, 0.1, 0.0, 0.2)
+    assert tuple(log.losses[800]) == (0.0, 0.1, 0.0, 0.2)     # 0.800 < 0.8004
+    assert tuple(log.losses[801]) == (0.0, 0.1, 0.0, 0.0)
+    mcap = out["a"]["results"]["nn_anftsmc"]["mcap"]
+    recs = [d for _, d in read_topics(mcap, ["/vehicle/faults"])["/vehicle/faults"]]
+    assert [(r["step"], r["loss"]) for r in recs] == [
+        (0, [0, 0, 0, 0]), (500, [0, 0, 0, 0.2]), (500, [0, 0.1, 0, 0.2]), (801, [0, 0.1, 0, 0])]
+
+
+def test_two_runs_identical(flights):
+    _, out = flights
+    a, b = out["a"]["logs"]["nn_anftsmc"], out["b"]["logs"]["nn_anftsmc"]
+    for f in ("t", "attitude", "reference", "error", "motors", "losses"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    for k in a.internals:
+        assert np.array_equal(a.internals[k], b.internals[k]), k
+
+
+def test_mcap_holds_every_frame(flights):
+    _, out = flights
+    mcap = out["a"]["results"]["nn_anftsmc"]["mcap"]
+    counts = channel_counts(mcap)
+    stats = {k: json.loads(v) for k, v in metadata(mcap)["quadftc.link.stats"].items()}
+    reported = flight_counts(stats)
+    raw = {t: n for t, n in counts.items() if t.endswith("/raw")}
+    assert raw == reported
+    # both ends of the sim link and of the driver link are there
+    for t in ("/sim/tx/raw", "/sim/rx/raw", "/sim_ctl/tx/raw", "/sim_ctl/rx/raw",
+              "/cmd/rx/raw", "/cmd/tx/raw", "/driver/tx/raw", "/driver/rx/raw"):
+        assert raw.get(t, 0) > 0, t
+    assert counts["/sim/tx/HIL_STATE_QUATERNION"] >= 1000
+    assert counts["/controller/internals"] == 1000
+    assert stats["vehicle"]["steps"] == 1000 and stats["controller"]["steps"] == 1000
+    md = metadata(mcap)["quadftc.run"]
+    assert md["law"] == "nn_anftsmc" and md["mode"] == "lockstep"
