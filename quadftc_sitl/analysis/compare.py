@@ -22,6 +22,7 @@ from .metrics import (AXES, DEFAULT_BAND_RAD, DEFAULT_SKIP_S, flight_metrics,
                       post_fault_rmse)
 
 DEFAULT_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
+LOST_RAD = 0.5   # |error| beyond this: the law lost the vehicle (figures only)
 TITLES = {"nn_anftsmc": "NN-ANFTSMC", "anftsmc": "ANFTSMC", "asmc": "ASMC", "smc": "SMC"}
 
 
@@ -198,6 +199,7 @@ def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
     plt.close(fig)
     paths.append(str(p))
 
+    lost = {L for L in labels if not np.all(np.abs(logs[L].error[logs[L].t > 5.0]) < LOST_RAD)}
     fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for k, ax in enumerate(axs):
         for L in labels:
@@ -207,14 +209,20 @@ def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
         marks(ax)
         ax.set_ylabel(f"e {AXES[k]} (rad)")
         ax.grid(alpha=0.3)
-        # the reaching transient at t = 0 would hide the post-fault errors: limit to after 5 s
-        vals = np.concatenate([np.abs(logs[L].error[logs[L].t > 5.0, k]) for L in labels])
-        if len(vals) and np.isfinite(vals).all():
-            lim = max(float(np.percentile(vals, 99.9)) * 1.2, 1e-4)
+        # y-range: after the reaching transient (t > 5 s), from the laws that kept control
+        # (|e| < 0.5 rad); a law that lost control runs off scale and its label says so
+        lims = [float(np.max(np.abs(logs[L].error[logs[L].t > 5.0, k]), initial=0.0))
+                for L in labels]
+        kept = [x for x in lims if np.isfinite(x) and x < LOST_RAD]
+        if kept:
+            lim = max(max(kept) * 1.1, 1e-4)
             ax.set_ylim(-lim, lim)
-    axs[0].legend(loc="upper right", fontsize=8, ncol=3)
+    handles, names = axs[0].get_legend_handles_labels()
+    names = [n + (" (lost control, off scale)" if L in lost else "")
+             for n, L in zip(names, labels)]
+    axs[0].legend(handles, names, loc="upper right", fontsize=8, ncol=2)
     axs[-1].set_xlabel("t (s)")
-    fig.suptitle(f"{name}: tracking errors (y-range set by t > 5 s; faults dotted)")
+    fig.suptitle(f"{name}: tracking errors (y-range: t > 5 s; faults dotted)")
     fig.tight_layout()
     p = out / f"{pre}errors.png"
     fig.savefig(p, dpi=110)
