@@ -15,6 +15,7 @@ sign(s) is used as written unless ``boundary`` > 0, which replaces it with sat(s
 from __future__ import annotations
 
 import math
+from operator import mul
 
 from .base import AttitudeLaw, Gain, sig, switch, wrap_pi
 
@@ -42,10 +43,12 @@ class _NFTSMBase(AttitudeLaw):
             raise ValueError(f"{self.name}: need 1 < p/l < 2 and α > p/l "
                              f"(p/l = {r:g}, α = {g['alpha']:g})")
         self._r = r
+        self._c1, self._l1, self._l2 = g["c1"], g["lambda1"], g["lambda2"]
+        self._alpha, self._z2_floor = g["alpha"], g["z2_floor"]
 
     def _surface(self, k, x1, x2, xd, xd_dot):
-        g = self.gains
-        c1, l1, l2, a, r = g["c1"], g["lambda1"], g["lambda2"], g["alpha"], self._r
+        # gains are read from attributes bound in _gains_changed: this runs 3x per step
+        c1, l1, l2, a, r = self._c1, self._l1, self._l2, self._alpha, self._r
         e = x1 - xd
         z1 = wrap_pi(e) if k == 2 else e
         z2 = x2 - xd_dot + c1 * z1
@@ -54,7 +57,7 @@ class _NFTSMBase(AttitudeLaw):
         s = z1 + l1 * sig(z1, a) + l2 * sig(z2, r)
         m = z1d + l1 * a * (az1 ** (a - 1)) * z1d
         h = l2 * r * az2 ** (r - 1)
-        h_div = l2 * r * max(az2, g["z2_floor"]) ** (r - 1)
+        h_div = l2 * r * (az2 if az2 > self._z2_floor else self._z2_floor) ** (r - 1)
         return z1, z2, z1d, s, m, h, m / h_div
 
 
@@ -140,13 +143,15 @@ class NNANFTSMC(_NFTSMBase):
         mu1, mu2, th = g["mu1"], g["mu2"], g["theta"]
         lo_r, hi_r = g["h_min_ratio"], g["h_max_ratio"]
         inertia = self.model.inertia
+        centres, inv2s2, exp = self._centres, self._inv2s2, math.exp
         u = [0.0, 0.0, 0.0]
         for k in range(3):
             z1, z2, z1d, s, m, h, mh = self._surface(k, x1[k], x2[k], xd[k], xd_dot[k])
-            v = self.basis((z1, z2))
+            # V(x) of Eq. 3 with x = (z1, z2), written out: the same sums as basis()
+            v = [exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * inv2s2) for c in centres]
             w = self.w[k]
             eta = self.eta[k]
-            phi = mh + sum(wi * vi for wi, vi in zip(w, v)) + eta * switch(s, bl) \
+            phi = mh + sum(map(mul, w, v)) + eta * switch(s, bl) \
                 - xd_ddot[k] + c1 * z1d
             hh = self.h_hat[k]
             u[k] = -hh * phi

@@ -78,12 +78,16 @@ class Mixer:
     def forward(self, u) -> tuple[float, float, float, float]:
         """Motor commands u_1..u_4 -> (U_T, U_φ, U_θ, U_ψ)."""
         u1, u2, u3, u4 = u
-        return tuple(r[0] * u1 + r[1] * u2 + r[2] * u3 + r[3] * u4 for r in self.A)
+        (a, b, c, d), (e, f, g, h), (i, j, k, l), (m, n, o, p) = self.A
+        return (a * u1 + b * u2 + c * u3 + d * u4, e * u1 + f * u2 + g * u3 + h * u4,
+                i * u1 + j * u2 + k * u3 + l * u4, m * u1 + n * u2 + o * u3 + p * u4)
 
     def inverse(self, wrench) -> tuple[float, float, float, float]:
         """(U_T, U_φ, U_θ, U_ψ) -> motor commands u_1..u_4, not yet saturated."""
-        a, b, c, d = wrench
-        return tuple(r[0] * a + r[1] * b + r[2] * c + r[3] * d for r in self.A_inv)
+        w1, w2, w3, w4 = wrench
+        (a, b, c, d), (e, f, g, h), (i, j, k, l), (m, n, o, p) = self.A_inv
+        return (a * w1 + b * w2 + c * w3 + d * w4, e * w1 + f * w2 + g * w3 + h * w4,
+                i * w1 + j * w2 + k * w3 + l * w4, m * w1 + n * w2 + o * w3 + p * w4)
 
     def saturate(self, u) -> tuple[float, float, float, float]:
         lo, hi = self.u_min, self.u_max
