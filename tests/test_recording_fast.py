@@ -225,3 +225,12 @@ def test_fast_writer_file_reads_back(tmp_path, compression):
     with open(path, "rb") as fh:
         n = sum(1 for r in StreamReader(fh, validate_crcs=True).records if type(r).__name__ == "Message")
     assert n == 6001
+
+
+def test_bench_runs():
+    from quadftc_sitl.recording.bench import compare, frame_cost_us
+
+    r = frame_cost_us(400, repeat=1, compression="lz4")
+    assert r["frames"] == 400 and r["mean_us"] > 0 and r["bytes_per_frame"] > 20 and r["compression"] == "lz4"
+    c = compare(400, repeat=1)
+    assert c["before"]["legacy"] and not c["after"]["legacy"] and c["speedup"] > 0
