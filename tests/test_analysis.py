@@ -131,3 +131,17 @@ def test_end_to_end_proposed_beats_smc_after_fault(tmp_path):
     assert (pf["nn_anftsmc"][:2] < pf["smc"][:2]).all(), pf
     peak = {k: max(v["windows"][-1]["max_abs"]) for k, v in out["laws"].items()}
     assert peak["nn_anftsmc"] > peak["smc"], peak
+
+
+def test_report_json_on_a_flight_shorter_than_the_skip(tmp_path, root):
+    """A flight shorter than the pre-fault skip has empty windows: null in JSON, not a crash."""
+    import json as _json
+    from quadftc_sitl.analysis.compare import report
+    from quadftc_sitl.core.sim import simulate
+    from quadftc_sitl.scenario import load_scenario
+    sc = load_scenario(root / "scenarios" / "nominal.toml")
+    logs = {"smc": simulate(sc, "smc", steps=300)}
+    out = tmp_path / "r.json"
+    report(sc, logs, json_path=out, stream=None)
+    data = _json.loads(out.read_text())
+    assert "smc" in data["laws"]

@@ -252,6 +252,17 @@ def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
 
 # --------------------------------------------------------------------------------- report
 
+def _no_nan(obj):
+    """JSON has no NaN: an empty window's metric (NaN) is written as null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _no_nan(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_no_nan(v) for v in obj]
+    return obj
+
+
 def report(scenario, logs: dict, out_dir=None, json_path=None, stream=sys.stdout, *,
            onsets=None, skip_s: float = DEFAULT_SKIP_S, band_rad: float = DEFAULT_BAND_RAD,
            u_limits=None) -> dict:
@@ -293,7 +304,7 @@ def report(scenario, logs: dict, out_dir=None, json_path=None, stream=sys.stdout
     if json_path is not None:
         p = Path(json_path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(out, indent=1, allow_nan=False), encoding="utf-8")
+        p.write_text(json.dumps(_no_nan(out), indent=1, allow_nan=False), encoding="utf-8")
         if stream is not None:
             print(f"json: {p}", file=stream)
     return out
