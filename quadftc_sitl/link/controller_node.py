@@ -281,6 +281,9 @@ def register(sub) -> None:
     p.add_argument("--sim", default="udpout:127.0.0.1:4560",
                    help="link to the vehicle (default udpout:127.0.0.1:4560)")
     import argparse
+    p.add_argument("--spin-us", type=float, default=200.0,
+                   help="busy-poll the sim link this long before blocking (default 200 us; "
+                        "0 = always block)")
     p.add_argument("--record-fd", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=main)
@@ -290,6 +293,7 @@ def main(args) -> int:
     scenario = load_scenario(resolve_scenario(args.scenario))
     tap = tap_from_fd(args.record_fd)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)
+    node.sim.spin_s = max(0.0, args.spin_us) * 1e-6
     tap.record(K_HELLO, 0, json.dumps({"process": "controller",
                                        "urls": {"sim": node.sim.url}}).encode())
     tap.flush()

@@ -171,12 +171,14 @@ class Flight:
 
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
-                 steps: int | None = None, quiet: bool = False, progress: bool = True):
+                 steps: int | None = None, quiet: bool = False, progress: bool = True,
+                 spin_us: float = 200.0):
         self.scenario_path, self.scenario, self.law, self.preset = scenario_path, scenario, \
             law, preset
         self.out, self.realtime, self.speed, self.gcs = out, realtime, speed, gcs
         self.steps = scenario.steps if steps is None else min(steps, scenario.steps)
         self.quiet, self.show_progress = quiet, progress
+        self.spin = ["--spin-us", repr(0.0 if realtime else float(spin_us))]
         self.procs: dict[str, subprocess.Popen] = {}
         self.collectors: list[Collector] = []
         self.result: dict = {}
@@ -240,16 +242,17 @@ class Flight:
             mode = ["--realtime", "--speed", repr(self.speed)] if self.realtime else []
             self._spawn("vehicle", ["vehicle", "--scenario", str(self.scenario_path),
                                     "--sim", "udpin:127.0.0.1:0", "--gcs", self.gcs,
-                                    "--cmd", "udpin:127.0.0.1:0", "--start-paused", *mode])
+                                    "--cmd", "udpin:127.0.0.1:0", "--start-paused", *mode,
+                                    *self.spin])
             urls = self._wait_hello("vehicle")["urls"]
             self._spawn("controller", ["controller", "--law", self.law, "--preset", self.preset,
                                        "--scenario", str(self.scenario_path), "--sim",
-                                       urls["sim"].replace("udpin:", "udpout:")])
+                                       urls["sim"].replace("udpin:", "udpout:"), *self.spin])
             self._wait_hello("controller")
             rec.add_metadata("quadftc.run", {
                 "scenario": sc.name, "scenario_path": str(self.scenario_path), "law": self.law,
                 "preset": self.preset, "mode": "realtime" if self.realtime else "lockstep",
-                "speed": self.speed, "dt_s": sc.dt_s, "steps": self.steps,
+                "speed": self.speed, "spin_us": self.spin[1], "dt_s": sc.dt_s, "steps": self.steps,
                 "duration_s": self.steps * sc.dt_s, "gcs": self.gcs,
                 "vehicle_urls": json.dumps(urls), "git": git_revision(),
                 "python": platform.python_version(), "platform": platform.platform()})
@@ -337,14 +340,16 @@ def flight_counts(stats: dict) -> dict[str, int]:
 
 
 def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=False, speed=1.0,
-                gcs="none", steps=None, quiet=False, progress=True, report=True) -> dict:
+                gcs="none", steps=None, quiet=False, progress=True, report=True,
+                spin_us=200.0) -> dict:
     path = resolve_scenario(scenario_arg)
     sc = load_scenario(path)
     out_dir = Path(out) / sc.name
     logs, results = {}, {}
     from .flightlog import load_flightlog
     for law in laws:
-        f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress)
+        f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress,
+                   spin_us)
         mcap = f.fly()
         st = f.stats
         v = st["vehicle"]
@@ -379,6 +384,9 @@ def register(sub) -> None:
                         "(default udpout:127.0.0.1:14550; 'none')")
     p.add_argument("--steps", type=int, default=None, help="fly only this many steps")
     p.add_argument("--no-report", action="store_true", help="skip the table and figures")
+    p.add_argument("--spin-us", type=float, default=200.0,
+                   help="lockstep busy-poll before blocking, both processes (default 200 us; "
+                        "0: one busy core instead of two, about half the speed)")
     p.add_argument("--quiet", action="store_true", help="children's log lines off")
     p.set_defaults(func=main)
 
@@ -401,7 +409,7 @@ def main(args) -> int:
     signal.signal(signal.SIGTERM, _term)
     try:
         run_flights(args.scenario, laws, args.preset, args.out, realtime, speed, args.gcs,
-                    args.steps, args.quiet, True, not args.no_report)
+                    args.steps, args.quiet, True, not args.no_report, args.spin_us)
     except DriverError as e:
         print(f"quadftc run: error: {e}", file=sys.stderr)
         return 1

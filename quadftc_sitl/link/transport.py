@@ -237,10 +237,21 @@ class Endpoint:
         return True
 
     # -- receiving --------------------------------------------------------------------------
+    # Busy-poll this long before blocking in wait(): in lockstep the answer usually comes within
+    # ~100 us, and a blocked process's wake-up costs as much as a whole step (it doubles the
+    # lockstep rate on a 2-core machine, at the price of a second busy core).
+    spin_s = 0.0
+
     def wait(self, timeout: float) -> bool:
         """Block up to ``timeout`` s until something can be read."""
         if timeout <= 0:
             return True
+        if self.spin_s > 0:
+            end = time.perf_counter() + min(self.spin_s, timeout)
+            fd = [self.fileno()]
+            while time.perf_counter() < end:
+                if select.select(fd, [], [], 0)[0]:
+                    return True
         try:
             r, _, _ = select.select([self.fileno()], [], [], timeout)
         except (OSError, ValueError):

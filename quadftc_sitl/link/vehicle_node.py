@@ -111,13 +111,15 @@ def f32_decimal(v: float) -> float:
 class VehicleNode:
     def __init__(self, scenario, sim_url: str, gcs_urls: list[tuple[str, str, bool]],
                  tap: Tap, lockstep: bool = True, speed: float = 1.0, start_paused: bool = False,
-                 pause_at: float = -1.0, timeout_ms: float = 50.0, quiet: bool = False):
+                 pause_at: float = -1.0, timeout_ms: float = 50.0, quiet: bool = False,
+                 spin_us: float = 0.0):
         self.scenario = scenario
         self.plant = build_plant(scenario)
         self.dt = scenario.dt_s
         self.tap = tap
         self.quiet = quiet
         self.sim = Endpoint(sim_url, "sim", tap, SYSID, COMPID)
+        self.spin_s = max(0.0, spin_us) * 1e-6   # lockstep only (real time waits for deadlines)
         self.gcs = [Endpoint(u, link, tap, SYSID, COMPID, telemetry=tel)
                     for u, link, tel in gcs_urls]
         self.lockstep = lockstep
@@ -611,6 +613,7 @@ class VehicleNode:
         hil = vehicle_observation(plant)
         awaited = hil.time_usec
         ns = awaited * 1000
+        sim.spin_s = self.spin_s
         sim.send(M.MAVLink_hil_state_quaternion_message(*hil.fields()), ns)
         mono = time.monotonic
         deadline = mono() + self.timeout_s
@@ -651,6 +654,7 @@ class VehicleNode:
         hil = vehicle_observation(plant)
         awaited = hil.time_usec
         ns = awaited * 1000
+        sim.spin_s = 0.0
         sim.send(M.MAVLink_hil_state_quaternion_message(*hil.fields()), ns)
         got_current = False
         newest = None
@@ -765,6 +769,9 @@ def add_vehicle_args(p) -> None:
                    help="SIM_PAUSE_AT at start (s; < 0 off)")
     p.add_argument("--timeout-ms", type=float, default=50.0,
                    help="lockstep: re-send the state after this much wall time (ms)")
+    p.add_argument("--spin-us", type=float, default=200.0,
+                   help="lockstep: busy-poll the sim link this long before blocking (default "
+                        "200 us; 0 = always block, one busy core instead of two)")
     p.add_argument("--record-fd", type=int, default=None, help=argparse_suppress())
     p.add_argument("--quiet", action="store_true")
 
@@ -787,7 +794,7 @@ def main(args) -> int:
         gcs.append((args.cmd, "cmd", False))
     node = VehicleNode(scenario, args.sim, gcs, tap, lockstep=not args.realtime,
                        speed=args.speed, start_paused=args.start_paused, pause_at=args.pause_at,
-                       timeout_ms=args.timeout_ms, quiet=args.quiet)
+                       timeout_ms=args.timeout_ms, quiet=args.quiet, spin_us=args.spin_us)
     urls = {"sim": node.sim.url, **{ep.name: ep.url for ep in node.gcs}}
     import json
     tap.record(K_HELLO, 0, json.dumps({"process": "vehicle", "urls": urls}).encode())
