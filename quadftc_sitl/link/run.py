@@ -346,7 +346,7 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
     sc = load_scenario(path)
     out_dir = Path(out) / sc.name
     logs, results = {}, {}
-    from .flightlog import load_flightlog
+    from ..recording.flightlog import load_flight
     for law in laws:
         f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress,
                    spin_us)
@@ -360,7 +360,7 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
             print(f"[{law}] {mcap}: {f.result.get('steps_per_s', 0):.0f} steps/s, "
                   f"resends {v.get('resends')}, late {v.get('late')}, refused "
                   f"{v.get('refused')}", file=sys.stderr, flush=True)
-        logs[law] = load_flightlog(mcap, sc, law)
+        logs[law] = load_flight(mcap)[0]
     if report and logs:
         from ..analysis import compare
         compare.report(sc, logs, out_dir=out_dir, json_path=out_dir / "comparison.json")
