@@ -1,0 +1,92 @@
+"""The flight log end to end, on real `quadftc run` flights (two processes, UDP on 127.0.0.1):
+the report from the logs alone equals the live run's, and a SIGKILLed run is recovered."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from quadftc_sitl import cli
+from quadftc_sitl.core.vehicle import DEFAULT_VEHICLE
+from quadftc_sitl.recording.logtools import LogError, check
+
+SCENARIO = """
+name = "e2e"
+duration_s = {duration}
+dt_s = 0.001
+vehicle = "{vehicle}"
+[reference]
+altitude_m = 10.0
+roll  = {{ amplitude_rad = 0.2,  frequency_hz = 0.1,  phase_rad = 0.0 }}
+pitch = {{ amplitude_rad = 0.15, frequency_hz = 0.07, phase_rad = 1.0472 }}
+[disturbance]
+offset_rad_s2 = [0.1, 0.1, 0.1]
+[[fault]]
+t_s = 5.5
+motor = 4
+loss = 0.2
+"""
+
+
+def _scenario(tmp_path, duration):
+    p = tmp_path / "e2e.toml"
+    p.write_text(SCENARIO.format(duration=duration, vehicle=DEFAULT_VEHICLE.as_posix()))
+    return p
+
+
+def test_report_from_logs_equals_live_run(tmp_path, capsys):
+    """6.5 s flights (the comparison skips the first 5 s), a fault at 5.5 s, two laws."""
+    sc = _scenario(tmp_path, 6.5)
+    out = tmp_path / "flights"
+    assert cli.main(["run", str(sc), "--law", "smc,nn_anftsmc", "--out", str(out),
+                     "--gcs", "none", "--quiet"]) == 0
+    live = json.loads((out / "e2e" / "comparison.json").read_text())
+    mcaps = [out / "e2e" / "smc.mcap", out / "e2e" / "nn_anftsmc.mcap"]
+    assert cli.main(["report", *map(str, mcaps), "--json", str(tmp_path / "r.json")]) == 0
+    from_logs = json.loads((tmp_path / "r.json").read_text())
+    capsys.readouterr()
+    assert set(live["laws"]) == {"smc", "nn_anftsmc"}
+    assert from_logs["laws"] == live["laws"]
+    assert from_logs["onsets"] == live["onsets"] == [5.5]
+    # and the numbers are real: the post-fault window has a finite RMSE for both laws
+    for law in ("smc", "nn_anftsmc"):
+        post = live["laws"][law]["windows"][-1]["rmse"]
+        assert all(v is not None and v > 0 for v in post), (law, post)
+
+
+def test_sigkilled_run_is_recovered(tmp_path):
+    """SIGKILL `quadftc run` mid-flight: the children go with it, the file is unfinished but
+    everything up to the last flush (<= ~1 s of wall time) is recovered into a complete file."""
+    sc = _scenario(tmp_path, 100.0)
+    out = tmp_path / "flights"
+    proc = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(sc), "--law",
+                             "smc", "--out", str(out), "--gcs", "none", "--quiet",
+                             "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    mcap = out / "e2e" / "smc.mcap"
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and (not mcap.exists() or mcap.stat().st_size < 300_000):
+        time.sleep(0.1)
+    time.sleep(1.5)  # at least one more flush interval of flying
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    assert mcap.exists() and mcap.stat().st_size >= 300_000
+    with pytest.raises(LogError):
+        check(mcap)   # unfinished: no summary, no footer
+    rc = cli.main(["log", "check", str(mcap)])
+    assert rc == 1    # unfinished but readable
+    rec = tmp_path / "recovered.mcap"
+    assert cli.main(["log", "recover", str(mcap), "-o", str(rec)]) == 0
+    res = check(rec)
+    assert res.complete and res.indexed
+    counts = res.channel_counts
+    steps = counts.get("/controller/internals", 0)
+    assert steps >= 1000, counts          # seconds of simulated flight survived
+    assert counts.get("/sim/tx/HIL_STATE_QUATERNION", 0) >= steps
+    assert counts.get("/sim/rx/HIL_ACTUATOR_CONTROLS", 0) >= steps - 5
+    # the children did not outlive the killed run (parent-death handling)
+    time.sleep(1.0)
+    ps = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True)
+    assert ps.stdout.strip() == "", ps.stdout
