@@ -35,6 +35,7 @@ MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 FLAGS = M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 REAL32 = M.MAV_PARAM_TYPE_REAL32
 HIL_STATE_QUATERNION = M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+HIL_ACTUATOR_CONTROLS = M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 ATTITUDE_TARGET_HZ = 20.0     # of simulated time: deterministic in lockstep
 MAX_SETPOINT_TILT_RAD = 1.0
 
@@ -109,8 +110,8 @@ class ControllerNode:
         if tu == self.cache_time:
             # A re-sent state: same answer, the law is NOT stepped again (determinism).
             self.repeats += 1
-            self.sim.send(M.MAVLink_hil_actuator_controls_message(tu, self.cache_controls, MODE,
-                                                                  FLAGS), ns)
+            self.sim.send_fields(HIL_ACTUATOR_CONTROLS, (tu, self.cache_controls, MODE, FLAGS),
+                                 ns)
             return
         hil = HilState.from_message(m)
         try:
@@ -122,7 +123,7 @@ class ControllerNode:
             if self.refused_states <= 3:
                 self.statustext(M.MAV_SEVERITY_ERROR, f"state refused: {e}")
             return
-        self.sim.send(M.MAVLink_hil_actuator_controls_message(tu, controls, MODE, FLAGS), ns)
+        self.sim.send_fields(HIL_ACTUATOR_CONTROLS, (tu, controls, MODE, FLAGS), ns)
         self.cache_time, self.cache_controls = tu, controls
         self.steps += 1
         fc = self.fc

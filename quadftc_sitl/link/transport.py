@@ -24,6 +24,8 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from .fastmav import FAST, SIM_CODECS, decode_sim
+
 # -- recording stream records ----------------------------------------------------------------
 # header: kind u8, link u8, direction u8, pad, sim_ns i64, wall_ns i64, payload length u32
 REC_HEADER = struct.Struct("<BBBxqqI")
@@ -214,6 +216,18 @@ class Endpoint:
         self.send_bytes(buf, sim_ns)
         return buf
 
+    def send_fields(self, msgid: int, args, sim_ns: int) -> bytes | None:
+        """``send(cls(*args))`` for the sim link's per-step messages, the same bytes without
+        building the message object (``fastmav``); pymavlink when it would sign."""
+        mav = self.mav
+        codec = SIM_CODECS[msgid]
+        if not FAST or mav.signing.sign_outgoing:
+            return self.send(codec.cls(*args), sim_ns)
+        buf = codec.pack(mav.seq, mav.srcSystem, mav.srcComponent, args)
+        mav.seq = (mav.seq + 1) & 255
+        self.send_bytes(buf, sim_ns)
+        return buf
+
     def send_bytes(self, buf: bytes, sim_ns: int) -> bool:
         try:
             if self.stream:
@@ -296,12 +310,17 @@ class Endpoint:
                 out.extend(m for m in msgs if m.get_msgId() >= 0)
             else:
                 tap.frame(self.link, RX, sim_ns, data)
-                try:
-                    msgs = mav.parse_buffer(data) or []
-                except Exception:
-                    msgs = []
-                if mav.buf_len():
-                    _reset_parser(mav)
+                # the per-step sim messages without pymavlink's parser (same message objects)
+                m = decode_sim(data) if FAST and mav.signing.secret_key is None else None
+                if m is not None:
+                    msgs = [m]
+                else:
+                    try:
+                        msgs = mav.parse_buffer(data) or []
+                    except Exception:
+                        msgs = []
+                    if mav.buf_len():
+                        _reset_parser(mav)
                 for m in msgs:
                     if m.get_msgId() >= 0:
                         out.append(m)

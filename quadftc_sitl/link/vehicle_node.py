@@ -33,6 +33,7 @@ from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, param_name,
 M = mavlink
 SYSID, COMPID = 1, 1
 HIL_ACTUATOR_CONTROLS = M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+HIL_STATE_QUATERNION = M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 REAL32 = M.MAV_PARAM_TYPE_REAL32
 BASE_MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 CUSTOM_FLYING, CUSTOM_PAUSED = 0, 1
@@ -614,7 +615,7 @@ class VehicleNode:
         awaited = hil.time_usec
         ns = awaited * 1000
         sim.spin_s = self.spin_s
-        sim.send(M.MAVLink_hil_state_quaternion_message(*hil.fields()), ns)
+        sim.send_fields(HIL_STATE_QUATERNION, hil.fields(), ns)
         mono = time.monotonic
         deadline = mono() + self.timeout_s
         controls = None
@@ -626,7 +627,7 @@ class VehicleNode:
                     return   # state k is sent again on resume; the controller answers from cache
             if now >= deadline:
                 self.resends += 1
-                sim.send(M.MAVLink_hil_state_quaternion_message(*hil.fields()), ns)
+                sim.send_fields(HIL_STATE_QUATERNION, hil.fields(), ns)
                 deadline = now + self.timeout_s
                 continue
             if not sim.wait(min(deadline, self.next_hk) - now):
@@ -655,7 +656,7 @@ class VehicleNode:
         awaited = hil.time_usec
         ns = awaited * 1000
         sim.spin_s = 0.0
-        sim.send(M.MAVLink_hil_state_quaternion_message(*hil.fields()), ns)
+        sim.send_fields(HIL_STATE_QUATERNION, hil.fields(), ns)
         got_current = False
         newest = None
         last_t = getattr(self, "_rt_last_cmd_time", -1)
