@@ -241,6 +241,8 @@ class Endpoint:
             else:
                 if self.peer is None:
                     return False   # udpin before anyone talked to us: nowhere to send
+                if self.send_hook is not None:   # fan-out to peers / impairment (link/guard.py)
+                    return self.send_hook(buf, sim_ns)
                 self.sock.sendto(buf, self.peer)
         except OSError as e:
             self.send_errors += 1
@@ -255,6 +257,12 @@ class Endpoint:
     # ~100 us, and a blocked process's wake-up costs as much as a whole step (it doubles the
     # lockstep rate on a 2-core machine, at the price of a second busy core).
     spin_s = 0.0
+
+    # Robustness hooks, installed by link.guard.install (None: the behaviour above, unchanged).
+    guard = None       # receive policy: peers, drop counters, signatures
+    send_hook = None   # UDP send: fan-out to several peers and/or impairment
+    impair = None      # link.impair.Impairment (closed with the endpoint)
+    reply_to = None    # multi-peer link: send to this address only (the requester)
 
     def wait(self, timeout: float) -> bool:
         """Block up to ``timeout`` s until something can be read."""
@@ -295,7 +303,11 @@ class Endpoint:
                         break
                 else:
                     data, addr = self.sock.recvfrom(65536)
-                    if self.kind == "udpin":
+                    if self.guard is not None:   # peer policy (link/guard.py)
+                        if not self.guard.pre(self, addr):
+                            tap.frame(self.link, RX, sim_ns, data)
+                            continue
+                    elif self.kind == "udpin":
                         self.peer = addr
             except (BlockingIOError, InterruptedError):
                 break
@@ -307,6 +319,9 @@ class Endpoint:
                 for m in msgs:
                     if m.get_msgId() >= 0:
                         tap.frame(self.link, RX, sim_ns, bytes(m.get_msgbuf()))
+                if self.guard is not None:
+                    out.extend(self.guard.accept(self, msgs, None))
+                    continue
                 out.extend(m for m in msgs if m.get_msgId() >= 0)
             else:
                 tap.frame(self.link, RX, sim_ns, data)
@@ -321,6 +336,9 @@ class Endpoint:
                         msgs = []
                     if mav.buf_len():
                         _reset_parser(mav)
+                if self.guard is not None:   # drop counters, signatures (link/guard.py)
+                    out.extend(self.guard.accept(self, msgs, addr))
+                    continue
                 for m in msgs:
                     if m.get_msgId() >= 0:
                         out.append(m)
@@ -335,6 +353,8 @@ class Endpoint:
         _reset_parser(self.mav)
 
     def close(self) -> None:
+        if self.impair is not None:
+            self.impair.close()   # what the impairment still holds goes out first
         for s in (self.sock, self.listener):
             if s is not None:
                 try:
