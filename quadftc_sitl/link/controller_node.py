@@ -26,6 +26,11 @@ from ..core.wire import HilState, decode_motors, euler_to_quaternion, quaternion
 from ..scenario import load_scenario, resolve_scenario
 from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
+from . import guard as link_guard
+from . import signing
+from .impair import Impairment
+from .options import (OptionError, add_controller_link_args, impair_from_args, key_from_args,
+                      timeout_s)
 
 M = mavlink
 SYSID, COMPID = 1, 1
@@ -38,6 +43,8 @@ HIL_STATE_QUATERNION = M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 HIL_ACTUATOR_CONTROLS = M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 ATTITUDE_TARGET_HZ = 20.0     # of simulated time: deterministic in lockstep
 MAX_SETPOINT_TILT_RAD = 1.0
+HEARTBEAT_S = 0.2             # wall: the vehicle counts the controller lost after 0.5 s of silence
+RESTART_BACK_US = 1_000_000   # a state this much older than the last one: a new flight
 
 
 def gain_param_names(law) -> dict[str, str]:
@@ -92,6 +99,7 @@ class ControllerNode:
         self.hello_sent = False
         tap.record(K_ROWSCHEMA, 0, json.dumps({"law": law, "preset": preset,
                                                "fields": self.schema}).encode())
+        self.setup_links()
 
     def _log(self, text: str) -> None:
         if not self.quiet:
@@ -105,6 +113,8 @@ class ControllerNode:
     # -- the hot path ---------------------------------------------------------------------
     def handle_state(self, m) -> None:
         tu = m.time_usec
+        if self.cache_time is not None and tu < self.cache_time and not self.older_state(tu):
+            return   # a late duplicate or reordered state: answering it would step the law
         ns = tu * 1000
         self.last_ns = ns
         if tu == self.cache_time:
@@ -215,6 +225,84 @@ class ControllerNode:
                                                         m.get_srcSystem(), m.get_srcComponent()),
                           self.last_ns)
 
+    # -- robustness: link guard, signing, impairment, vehicle watch ------------------------
+    vehicle_lost = False
+    vehicle_losses = 0
+    restarts = 0          # law reset because the vehicle started a new flight
+    stale_states = 0      # older states ignored (duplicated / reordered)
+    _stale_run = 0
+    _stale_steps = -1
+
+    def setup_links(self, key: bytes | None = None, impair: dict | None = None,
+                    vehicle_timeout_s: float = 0.5) -> None:
+        """The sim link's guard (only the vehicle's address; with ``key`` every frame signed),
+        signing of everything sent, ``impair`` on sends. See link/guard.py."""
+        self.vehicle_timeout_s = float(vehicle_timeout_s)
+        self.signing_on = key is not None
+        link_guard.install(self.sim, link_guard.Guard(
+            signing.Verifier(key) if key is not None else None, require_all=True), key,
+            Impairment(impair, 2) if impair else None)
+        self.next_counters = 0.0
+        self.next_sig_notice = 0.0
+
+    def older_state(self, tu: int) -> bool:
+        """A state older than the last one: a new flight (reset the law, answer it) if the
+        vehicle had been silent for the vehicle timeout before it, time went back by more than RESTART_BACK_US or five older states came
+        in a row (a vehicle restarted quickly); else a stale copy (ignored)."""
+        if self._stale_steps != self.steps:   # a state was answered since: a new run
+            self._stale_run, self._stale_steps = 0, self.steps
+        self._stale_run += 1
+        g = self.sim.guard
+        gap = g.gap if g is not None else 0.0   # silence before this state
+        if not (gap > self.vehicle_timeout_s or self.cache_time - tu > RESTART_BACK_US
+                or self._stale_run >= 5):
+            self.stale_states += 1
+            return False
+        self._stale_run = 0
+        self.restarts += 1
+        self.fc.reset()
+        self.fc.reference = self.scenario.reference
+        self.cache_time = self.cache_controls = None
+        self.statustext(M.MAV_SEVERITY_NOTICE, f"new flight from the vehicle (t={tu * 1e-6:.3f}"
+                        "s): law reset")
+        return True
+
+    def watch_links(self, now: float) -> None:
+        if self.signing_on:
+            signing.refresh(self.sim.mav)
+        g = self.sim.guard
+        if g is not None and g.peer_rx > 0:
+            silent = now - g.peer_rx
+            if not self.vehicle_lost and silent > self.vehicle_timeout_s:
+                self.vehicle_lost = True
+                self.vehicle_losses += 1
+                self._log(f"vehicle lost (no frame for {silent:.2f}s): waiting for it")
+            elif self.vehicle_lost and silent <= self.vehicle_timeout_s:
+                self.vehicle_lost = False
+                self._log("vehicle back")
+        if now >= self.next_counters and g is not None:
+            self.next_counters = now + 1.0
+            ms = int(self.last_ns // 1_000_000) & 0xFFFFFFFF
+            vals = [(link_guard.NV_NAMES_CTL[k], v) for k, v in g.drops.items()]
+            vals += [("c_denied", self.param_refusals + self.setpoints_refused
+                      + self.refused_states), ("c_stale", self.stale_states)]
+            for n, v in vals:
+                self.sim.send(M.MAVLink_named_value_int_message(ms, n.encode(), v & 0x7FFFFFFF),
+                              self.last_ns)
+        if now >= self.next_sig_notice and g is not None:
+            self.next_sig_notice = now + 1.0
+            n = g.sig_notice()
+            if n:
+                self.statustext(M.MAV_SEVERITY_WARNING, f"controller: refused {n} unsigned, "
+                                f"badly signed or replayed frames ({g.sig_drops()} in all)")
+
+    def robust_stats(self) -> dict:
+        g = self.sim.guard
+        return {"drops": {self.sim.name: g.stats() if g is not None else {}},
+                "vehicle_losses": self.vehicle_losses, "restarts": self.restarts,
+                "stale_states": self.stale_states, "signing": self.signing_on,
+                "impair": self.sim.impair.stats() if self.sim.impair is not None else None}
+
     def heartbeat(self) -> None:
         self.sim.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC,
                                                   MODE, 0, M.MAV_STATE_ACTIVE, 3), self.last_ns)
@@ -229,8 +317,9 @@ class ControllerNode:
             while not self.stop:
                 now = mono()
                 if now >= next_hb:
-                    next_hb = now + 1.0
+                    next_hb = now + HEARTBEAT_S
                     self.heartbeat()
+                    self.watch_links(now)
                     if not self.hello_sent and sim.peer is not None and self.steps:
                         self.hello_sent = True
                         self.statustext(M.MAV_SEVERITY_INFO,
@@ -265,7 +354,7 @@ class ControllerNode:
                 "param_sets": self.param_sets, "param_refusals": self.param_refusals,
                 "setpoints": self.setpoints, "setpoints_refused": self.setpoints_refused,
                 "handler_errors": self.handler_errors, "counts": self.tap.counts_by_name(),
-                "gains": dict(self.law.gains)}
+                "gains": dict(self.law.gains), **self.robust_stats()}
 
     def close(self) -> None:
         self._log(f"stopped after {self.steps} steps ({self.repeats} repeated states)")
@@ -287,6 +376,7 @@ def register(sub) -> None:
                         "0 = always block)")
     p.add_argument("--record-fd", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
+    add_controller_link_args(p)
     p.set_defaults(func=main)
 
 
@@ -294,9 +384,16 @@ def main(args) -> int:
     scenario = load_scenario(resolve_scenario(args.scenario))
     tap = tap_from_fd(args.record_fd)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)
+    try:
+        node.setup_links(key_from_args(args), impair_from_args(args),
+                         timeout_s(args.vehicle_timeout_ms, "--vehicle-timeout-ms"))
+    except OptionError as e:
+        print(f"quadftc controller: {e}", file=sys.stderr)
+        return 2
     node.sim.spin_s = max(0.0, args.spin_us) * 1e-6
     tap.record(K_HELLO, 0, json.dumps({"process": "controller",
-                                       "urls": {"sim": node.sim.url}}).encode())
+                                       "urls": {"sim": node.sim.url},
+                                       "bound": "%s:%d" % node.sim.sock.getsockname()}).encode())
     tap.flush()
     print(f"READY sim={node.sim.url}", flush=True)
     return node.run()

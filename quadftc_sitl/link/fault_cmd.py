@@ -11,6 +11,7 @@ import sys
 from pymavlink.dialects.v20 import common as mavlink
 
 from .driver import DriverError, GroundScript, RESULT_NAMES, fault_command_params
+from .options import OptionError, add_key_arg, key_from_args
 
 
 def register(sub) -> None:
@@ -25,13 +26,22 @@ def register(sub) -> None:
                    help="connection to the vehicle (default udpout:127.0.0.1:14580, its --cmd "
                         "port; udpin:127.0.0.1:14550 to use its GCS stream instead)")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the vehicle")
+    add_key_arg(p)   # sign the command (a vehicle with a key refuses unsigned ones)
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
     loss = 0.0 if args.clear else 1.0 if args.off else args.loss
     params = fault_command_params(args.motor, loss)
+    try:
+        key = key_from_args(args)
+    except OptionError as e:
+        print(f"quadftc fault: {e}", file=sys.stderr)
+        return 2
     d = GroundScript(args.connect)
+    if key is not None:
+        from . import signing
+        signing.enable(d.ep.mav, key, d.ep.link)
     try:
         d.wait_heartbeat(args.timeout) if args.connect.startswith("udpin") else None
         res, texts = d.command(mavlink.MAV_CMD_INJECT_FAILURE, params,

@@ -71,7 +71,8 @@ class Guard:
         self.multi = multi_peer
         self.takeover_s = takeover_s
         self.drops = dict.fromkeys(REASONS, 0)
-        self.peer_rx = 0.0            # monotonic time of the last accepted frame (any peer)
+        self.peer_rx = 0.0            # monotonic time of the last datagram from the peer
+        self.gap = 0.0                # udpout: silence before the datagram being handled
         self.peers: dict = {}         # multi-peer: addr -> last accepted frame (monotonic)
         self.takeovers = 0
         self._sig_noticed = 0
@@ -115,6 +116,7 @@ class Guard:
             if addr != ep.peer:
                 self.drops["foreign"] += 1
                 return False
+            self.gap = now - self.peer_rx
             self.peer_rx = now
             return True
         if self.multi or addr == ep.peer:

@@ -26,6 +26,7 @@ from pathlib import Path
 from ..core.faults import FaultEvent
 from ..scenario import load_scenario, resolve_scenario
 from .driver import DriverError, GroundScript, RESULT_NAMES
+from .options import LinkOptions, OptionError, add_run_link_args, child_args
 from .transport import (DIRS, K_FRAME, K_HELLO, K_JSON, K_ROW, K_ROWSCHEMA, K_STATS, LINKS,
                         REC_HEADER, Tap)
 
@@ -169,6 +170,8 @@ def _first_step_at(t_s: float, dt: float) -> int:
 class Flight:
     """One law on one scenario: two child processes, the driver, the recorder."""
 
+    link_options: LinkOptions | None = None   # signing, impairment, timeouts (link/options.py)
+
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
                  steps: int | None = None, quiet: bool = False, progress: bool = True,
@@ -188,6 +191,7 @@ class Flight:
         parent.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         cmd = [sys.executable, "-m", "quadftc_sitl.cli", *argv, "--record-fd",
                str(child.fileno())]
+        cmd += child_args(process, self.link_options)
         if self.quiet:
             cmd.append("--quiet")
         p = subprocess.Popen(cmd, pass_fds=(child.fileno(),), stdout=subprocess.DEVNULL,
@@ -259,6 +263,12 @@ class Flight:
             driver = GroundScript(urls["cmd"].replace("udpin:", "udpout:"), SinkTap(self.sink),
                                   sim_ns=lambda: self.sink.sim_ns)
             driver.abort = lambda: not self._children_alive()
+            lo = self.link_options or LinkOptions()
+            key = lo.key()   # the file's, or $QUADFTC_SIGNING_KEY (the children inherit it)
+            if key is not None:
+                from . import signing
+                signing.enable(driver.ep.mav, key, driver.ep.link)
+            rec.add_metadata("quadftc.link.options", lo.summary())   # never the key
             driver.wait_heartbeat()
             self.result = self._drive(driver)
         finally:
@@ -341,7 +351,7 @@ def flight_counts(stats: dict) -> dict[str, int]:
 
 def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=False, speed=1.0,
                 gcs="none", steps=None, quiet=False, progress=True, report=True,
-                spin_us=200.0) -> dict:
+                spin_us=200.0, link_options: LinkOptions | None = None) -> dict:
     path = resolve_scenario(scenario_arg)
     sc = load_scenario(path)
     out_dir = Path(out) / sc.name
@@ -350,6 +360,8 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
     for law in laws:
         f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress,
                    spin_us)
+        if link_options is not None:
+            f.link_options = link_options
         mcap = f.fly()
         st = f.stats
         v = st["vehicle"]
@@ -388,6 +400,7 @@ def register(sub) -> None:
                    help="lockstep busy-poll before blocking, both processes (default 200 us; "
                         "0: one busy core instead of two, about half the speed)")
     p.add_argument("--quiet", action="store_true", help="children's log lines off")
+    add_run_link_args(p)
     p.set_defaults(func=main)
 
 
@@ -402,6 +415,11 @@ def main(args) -> int:
     speed = 1.0 if args.speed is None else args.speed
     if not 0.01 <= speed <= 1000:
         print("quadftc run: --speed must be in [0.01, 1000]", file=sys.stderr)
+        return 2
+    try:
+        Flight.link_options = LinkOptions.from_args(args)
+    except (OptionError, ValueError) as e:
+        print(f"quadftc run: {e}", file=sys.stderr)
         return 2
 
     def _term(signum, frame):

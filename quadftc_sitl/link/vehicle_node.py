@@ -29,6 +29,11 @@ from ..core.wire import euler_to_quaternion
 from ..scenario import load_scenario, resolve_scenario
 from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
+from . import guard as link_guard
+from . import signing
+from .impair import Impairment
+from .options import (OptionError, add_vehicle_link_args, impair_from_args, key_from_args,
+                      timeout_s)
 
 M = mavlink
 SYSID, COMPID = 1, 1
@@ -160,6 +165,7 @@ class VehicleNode:
         self.boot_wall = time.monotonic()
         self.last_faults = self.plant.faults.snapshot()
         self._record_faults()
+        self.setup_links()
 
     # -- helpers --------------------------------------------------------------------------
     def _pause_step(self, t: float) -> int | None:
@@ -266,6 +272,7 @@ class VehicleNode:
             except (FaultValueError, ValueError) as e:
                 why = str(e)
         if why:
+            self.refusals += 1
             self.statustext(M.MAV_SEVERITY_ERROR, f"{name} not set: {why}", [ep])
         self.send_param(i, self.gcs)
 
@@ -329,6 +336,7 @@ class VehicleNode:
             self.sim.send(M.MAVLink_param_set_message(SYSID, COMPID, name.encode(), value,
                                                       REAL32), self.sim_ns)
         else:
+            self.refusals += 1
             self.statustext(M.MAV_SEVERITY_ERROR, f"PARAM_SET: unknown parameter {name!r}", [ep])
 
     def handle_command(self, ep, m) -> None:
@@ -350,6 +358,8 @@ class VehicleNode:
             result, text = M.MAV_RESULT_FAILED, f"command {cmd} failed: {e}"
         deferred, self._deferred = self._deferred, None
         self.last_command = (key, result)
+        if result != M.MAV_RESULT_ACCEPTED:
+            self.refusals += 1
         ep.send(M.MAVLink_command_ack_message(cmd, result, 0, 0, m.get_srcSystem(),
                                               m.get_srcComponent()), self.sim_ns)
         if text:
@@ -461,6 +471,11 @@ class VehicleNode:
                 ep.send_bytes(buf, self.sim_ns)
         elif t == "ATTITUDE_TARGET":
             self.last_attitude_target = bytes(m.get_msgbuf())
+        elif t == "NAMED_VALUE_INT":   # the controller's counters (c_*): on to the GCS stream
+            buf = bytes(m.get_msgbuf())
+            for ep in self.gcs:
+                if ep.telemetry:
+                    ep.send_bytes(buf, self.sim_ns)
         elif t == "HIL_ACTUATOR_CONTROLS":
             self.stale += 1
 
@@ -486,7 +501,7 @@ class VehicleNode:
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return M.MAVLink_heartbeat_message(
                 M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC, BASE_MODE,
-                CUSTOM_PAUSED if self.paused else CUSTOM_FLYING, M.MAV_STATE_ACTIVE, 3)
+                CUSTOM_PAUSED if self.paused else CUSTOM_FLYING, self.system_status(), 3)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
             return M.MAVLink_attitude_message(ms, s[3], -s[4], -s[5], s[9], -s[10], -s[11])
         if mid == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
@@ -517,14 +532,14 @@ class VehicleNode:
                 health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
             c = lambda n: n & 0xFFFF  # noqa: E731
             return M.MAVLink_sys_status_message(
-                sensors, sensors, health, 0, 65535, -1, -1, 0, 0, c(self.late),
+                sensors, sensors, health, 0, 65535, -1, -1, 0, c(self.rx_dropped()), c(self.late),
                 c(self.plant.rejected_commands), c(self.resends), c(self.stale))
         if mid == M.MAVLINK_MSG_ID_NAMED_VALUE_INT:
             return [M.MAVLink_named_value_int_message(ms, n.encode(), v & 0x7FFFFFFF)
                     for n, v in (("late", self.late), ("refused", self.plant.rejected_commands),
                                  ("resends", self.resends), ("stale", self.stale),
                                  ("step", self.plant.step_index))] + \
-                [M.MAVLink_named_value_float_message(ms, b"rtf", self.rtf)]
+                [M.MAVLink_named_value_float_message(ms, b"rtf", self.rtf)] + self.drop_values(ms)
         if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             major, minor, patch = (int(x) for x in (_package_version().split(".") + ["0"] * 3)[:3])
             sw = (major << 24) | (minor << 16) | (patch << 8) | 0xFF   # FIRMWARE_VERSION_TYPE_OFFICIAL
@@ -555,6 +570,100 @@ class VehicleNode:
         self.statustext(M.MAV_SEVERITY_INFO, f"SIM paused at t={self.plant.t:.6f}s (step {k})")
         self._broadcast(M.MAVLink_named_value_int_message(ms, b"paused", k))
 
+    # -- robustness: link guards, signing, impairment, controller watch, failsafe ----------
+    ctl_lost = False      # no frame from the controller for ctl_timeout_s (failsafe)
+    refusals = 0          # commands not ACCEPTED, parameter writes refused
+    ctl_losses = 0
+    ctl_reconnects = 0
+
+    def setup_links(self, key: bytes | None = None, impair: dict | None = None,
+                    ctl_timeout_s: float = 0.5) -> None:
+        """Guards on every link (drop counters, peer policy, and with ``key`` signatures: all
+        of the sim link, the protected messages of the ground-station links; one Verifier, so a
+        frame replayed onto another link is refused too), signing of everything sent,
+        ``impair`` on the sim link's sends. See link/guard.py."""
+        self.ctl_timeout_s = float(ctl_timeout_s)
+        self.signing_on = key is not None
+        ver = signing.Verifier(key) if key is not None else None
+        link_guard.install(self.sim, link_guard.Guard(ver, require_all=True,
+                                                      takeover_s=self.ctl_timeout_s),
+                           key, Impairment(impair, 1) if impair else None)
+        for ep in self.gcs:
+            link_guard.install(ep, link_guard.Guard(ver, multi_peer=ep.kind == "udpin"), key)
+        self.failsafe_u = (self.plant.vehicle.hover_u,) * len(self.plant.vehicle.motors)
+        self.next_sig_notice = 0.0
+        self.next_sim_heartbeat = 0.0
+
+    def system_status(self) -> int:
+        """HEARTBEAT system_status: ACTIVE; controller lost: CRITICAL in lockstep (the
+        simulation holds), EMERGENCY in real time (flying on the failsafe command)."""
+        if self.ctl_lost:
+            return M.MAV_STATE_CRITICAL if self.lockstep else M.MAV_STATE_EMERGENCY
+        return M.MAV_STATE_ACTIVE
+
+    def _guards(self):
+        return [ep.guard for ep in (self.sim, *self.gcs) if ep.guard is not None]
+
+    def rx_dropped(self) -> int:
+        return sum(g.total() for g in self._guards())
+
+    def drop_values(self, ms: int) -> list:
+        """NAMED_VALUE_INT per drop reason (all links summed) and "denied" (refusals)."""
+        tot = dict.fromkeys(link_guard.REASONS, 0)
+        for g in self._guards():
+            for k, v in g.drops.items():
+                tot[k] += v
+        return [M.MAVLink_named_value_int_message(ms, link_guard.NV_NAMES[k].encode(),
+                                                  v & 0x7FFFFFFF) for k, v in tot.items()] + \
+            [M.MAVLink_named_value_int_message(ms, b"denied", self.refusals & 0x7FFFFFFF)]
+
+    def watch_links(self, now: float) -> None:
+        """Housekeeping: controller lost / back (failsafe), signing clock, signature notices."""
+        if self.signing_on:
+            for ep in (self.sim, *self.gcs):
+                signing.refresh(ep.mav)
+        if now >= self.next_sim_heartbeat and self.sim.peer is not None:
+            # the controller's sign of life from us, paused or not (0.2 s: it waits after 0.5 s)
+            self.next_sim_heartbeat = now + 0.2
+            self.sim.send(self.make_message(M.MAVLINK_MSG_ID_HEARTBEAT), self.sim_ns)
+        g = self.sim.guard
+        if g is not None and self.ctl_seen and self.sim.peer is not None:
+            silent = now - g.peer_rx
+            if not self.ctl_lost and silent > self.ctl_timeout_s:
+                self.ctl_lost = True
+                self.ctl_losses += 1
+                what = (f"lockstep holds at step {self.plant.step_index}, waiting"
+                        if self.lockstep else "hover thrust, zero torque commanded")
+                self.statustext(M.MAV_SEVERITY_CRITICAL,
+                                f"Controller lost: no frame for {silent:.2f}s at "
+                                f"t={self.plant.t:.3f}s; failsafe: {what}")
+                self.next_send[M.MAVLINK_MSG_ID_HEARTBEAT] = 0.0
+            elif self.ctl_lost and silent <= self.ctl_timeout_s:
+                self.ctl_lost = False
+                self.ctl_reconnects += 1
+                self.statustext(M.MAV_SEVERITY_NOTICE, f"Controller reconnected at "
+                                f"t={self.plant.t:.3f}s: flight resumes")
+                self.next_send[M.MAVLINK_MSG_ID_HEARTBEAT] = 0.0
+                # maybe another law: learn its gains again
+                self.ctl_params.clear()
+                self.ctl_name_index.clear()
+                self.ctl_count = None
+                self.ctl_params_requested = 0.0
+        if now >= self.next_sig_notice:
+            self.next_sig_notice = now + 1.0
+            n = sum(x.sig_notice() for x in self._guards())
+            if n:
+                tot = sum(x.sig_drops() for x in self._guards())
+                self.statustext(M.MAV_SEVERITY_WARNING, f"Signing: refused {n} unsigned, badly "
+                                f"signed or replayed frames ({tot} in all)")
+
+    def robust_stats(self) -> dict:
+        return {"drops": {ep.name: ep.guard.stats() for ep in (self.sim, *self.gcs)
+                          if ep.guard is not None},
+                "refusals": self.refusals, "ctl_losses": self.ctl_losses,
+                "ctl_reconnects": self.ctl_reconnects, "signing": self.signing_on,
+                "impair": self.sim.impair.stats() if self.sim.impair is not None else None}
+
     # -- the loop -------------------------------------------------------------------------
     def housekeeping(self, now: float) -> None:
         self.next_hk = now + HK_INTERVAL_S
@@ -566,10 +675,16 @@ class VehicleNode:
                 self.handler_errors += 1
                 continue
             for m in msgs:
+                ep.reply_to = getattr(m, "_addr", None)   # multi-peer link: answer the sender
                 try:
                     self.handle_gcs(ep, m)
                 except Exception as e:
                     self._handler_error(e)
+            ep.reply_to = None
+        try:
+            self.watch_links(now)
+        except Exception as e:
+            self._handler_error(e)
         try:
             self.telemetry(now)
         except Exception as e:
@@ -682,7 +797,9 @@ class VehicleNode:
         if not got_current:
             self.late += 1
         self._rt_last_cmd_time = last_t
-        if newest is not None:
+        if self.ctl_lost:
+            plant.step(self.failsafe_u)   # failsafe (controller lost): hover thrust, no torque
+        elif newest is not None:
             vehicle_step(plant, newest)
         else:
             plant.step(None)   # late: hold the last command
@@ -728,7 +845,7 @@ class VehicleNode:
                 "resends": self.resends, "stale": self.stale, "late": self.late,
                 "overruns": self.overruns, "refused": self.plant.rejected_commands,
                 "handler_errors": self.handler_errors, "counts": self.tap.counts_by_name(),
-                "faults": list(self.plant.faults.loss)}
+                "faults": list(self.plant.faults.loss), **self.robust_stats()}
 
     def close(self) -> None:
         st = self.stats()
@@ -775,6 +892,7 @@ def add_vehicle_args(p) -> None:
                         "200 us; 0 = always block, one busy core instead of two)")
     p.add_argument("--record-fd", type=int, default=None, help=argparse_suppress())
     p.add_argument("--quiet", action="store_true")
+    add_vehicle_link_args(p)
 
 
 def argparse_suppress():
@@ -796,6 +914,12 @@ def main(args) -> int:
     node = VehicleNode(scenario, args.sim, gcs, tap, lockstep=not args.realtime,
                        speed=args.speed, start_paused=args.start_paused, pause_at=args.pause_at,
                        timeout_ms=args.timeout_ms, quiet=args.quiet, spin_us=args.spin_us)
+    try:
+        node.setup_links(key_from_args(args), impair_from_args(args),
+                         timeout_s(args.ctl_timeout_ms, "--ctl-timeout-ms"))
+    except OptionError as e:
+        print(f"quadftc vehicle: {e}", file=sys.stderr)
+        return 2
     urls = {"sim": node.sim.url, **{ep.name: ep.url for ep in node.gcs}}
     import json
     tap.record(K_HELLO, 0, json.dumps({"process": "vehicle", "urls": urls}).encode())

@@ -1,0 +1,137 @@
+"""Command-line options of the robustness and security features, shared by ``quadftc vehicle``,
+``controller``, ``run`` and ``fault``, and what ``quadftc run`` passes on to its children.
+
+* ``--signing-key-file PATH`` (or ``$QUADFTC_SIGNING_KEY``): MAVLink 2 signing (``signing.py``).
+  ``run`` hands its children the *path* (or lets them inherit the environment variable), never
+  the key itself on a command line.
+* ``--impair SPEC``: seeded impairment of the sim link at the sending side (``impair.py``);
+  ``run --impair`` impairs both directions (vehicle seed offset 1, controller 2).
+* ``--ctl-timeout-ms`` (vehicle) / ``--vehicle-timeout-ms`` (controller): how long the other
+  side may be silent before it counts as lost (failsafe, see ``link/__init__.py``).
+* ``run --timeout-ms``: the vehicle's lockstep re-send timeout (SIM_TIMEOUT_MS).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .impair import ImpairError, parse_impair
+from .signing import SigningKeyError, load_key
+
+DEFAULT_PEER_TIMEOUT_MS = 500.0
+
+
+class OptionError(ValueError):
+    pass
+
+
+def add_key_arg(p) -> None:
+    p.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing key: a file with 64 hex digits or a passphrase "
+                        "(default: $QUADFTC_SIGNING_KEY if set; never give the key itself on "
+                        "the command line)")
+
+
+def add_impair_arg(p, what: str = "this process's sends on the sim link") -> None:
+    p.add_argument("--impair", default=None, metavar="SPEC",
+                   help=f"impair {what}: loss=P,dup=P,reorder=P,delay_ms=MS,jitter_ms=MS,"
+                        "seed=N (any subset; for tests)")
+
+
+def add_vehicle_link_args(p) -> None:
+    add_key_arg(p)
+    add_impair_arg(p)
+    p.add_argument("--ctl-timeout-ms", type=float, default=DEFAULT_PEER_TIMEOUT_MS,
+                   help="controller lost after this much wall time without a frame from it "
+                        "(default 500): failsafe, see quadftc_sitl/link/__init__.py")
+
+
+def add_controller_link_args(p) -> None:
+    add_key_arg(p)
+    add_impair_arg(p)
+    p.add_argument("--vehicle-timeout-ms", type=float, default=DEFAULT_PEER_TIMEOUT_MS,
+                   help="vehicle lost after this much wall time without a frame from it "
+                        "(default 500): the controller waits for it")
+
+
+def add_run_link_args(p) -> None:
+    add_key_arg(p)
+    add_impair_arg(p, "the sim link, both directions")
+    p.add_argument("--timeout-ms", type=float, default=None,
+                   help="lockstep re-send timeout of the vehicle (SIM_TIMEOUT_MS, default 50)")
+    p.add_argument("--ctl-timeout-ms", type=float, default=None,
+                   help="the vehicle's controller-lost timeout (default 500)")
+
+
+def key_from_args(args):
+    """The signing key (bytes) or None; OptionError with a message (never the key) if bad."""
+    try:
+        return load_key(getattr(args, "signing_key_file", None))
+    except SigningKeyError as e:
+        raise OptionError(str(e)) from None
+
+
+def impair_from_args(args) -> dict | None:
+    try:
+        return parse_impair(getattr(args, "impair", None))
+    except ImpairError as e:
+        raise OptionError(str(e)) from None
+
+
+def timeout_s(ms: float, name: str) -> float:
+    if not (math.isfinite(ms) and 1.0 <= ms <= 600_000.0):
+        raise OptionError(f"{name} must be in [1, 600000] ms")
+    return ms / 1000.0
+
+
+@dataclass
+class LinkOptions:
+    """What ``quadftc run`` passes to its vehicle and controller (and uses for its driver)."""
+    impair: str | None = None            # spec, applied to both sim-link senders
+    timeout_ms: float | None = None      # lockstep re-send
+    ctl_timeout_ms: float | None = None
+    signing_key_file: str | None = None  # the path; the env variable is inherited as is
+
+    @classmethod
+    def from_args(cls, args) -> "LinkOptions":
+        o = cls(getattr(args, "impair", None), getattr(args, "timeout_ms", None),
+                getattr(args, "ctl_timeout_ms", None), getattr(args, "signing_key_file", None))
+        o.check()
+        return o
+
+    def check(self) -> None:
+        parse_impair(self.impair)
+        self.key()
+
+    def key(self):
+        try:
+            return load_key(self.signing_key_file)
+        except SigningKeyError as e:
+            raise OptionError(str(e)) from None
+
+    def child_args(self, process: str) -> list[str]:
+        out = []
+        if self.signing_key_file:
+            out += ["--signing-key-file", str(self.signing_key_file)]
+        spec = parse_impair(self.impair)
+        if spec is not None:
+            off = 1 if process == "vehicle" else 2
+            s = dict(spec, seed=spec["seed"] * 10 + off)
+            out += ["--impair", ",".join(f"{k}={v!r}" for k, v in s.items())]
+        if process == "vehicle":
+            if self.timeout_ms is not None:
+                out += ["--timeout-ms", repr(float(self.timeout_ms))]
+            if self.ctl_timeout_ms is not None:
+                out += ["--ctl-timeout-ms", repr(float(self.ctl_timeout_ms))]
+        return out
+
+    def summary(self) -> dict:
+        """For the flight's metadata: never the key, only whether signing was on."""
+        return {"signing": str(self.key() is not None).lower(), "impair": self.impair or "",
+                "timeout_ms": "" if self.timeout_ms is None else repr(self.timeout_ms),
+                "ctl_timeout_ms": "" if self.ctl_timeout_ms is None else
+                repr(self.ctl_timeout_ms)}
+
+
+def child_args(process: str, options: LinkOptions | None) -> list[str]:
+    return [] if options is None else options.child_args(process)
