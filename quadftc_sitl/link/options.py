@@ -57,6 +57,9 @@ def add_controller_link_args(p) -> None:
 def add_run_link_args(p) -> None:
     add_key_arg(p)
     add_impair_arg(p, "the sim link, both directions")
+    p.add_argument("--impair-side", default="both", choices=("both", "vehicle", "controller"),
+                   help="whose sends --impair applies to (default both; controller = the "
+                        "commands only)")
     p.add_argument("--timeout-ms", type=float, default=None,
                    help="lockstep re-send timeout of the vehicle (SIM_TIMEOUT_MS, default 50)")
     p.add_argument("--ctl-timeout-ms", type=float, default=None,
@@ -91,16 +94,23 @@ class LinkOptions:
     timeout_ms: float | None = None      # lockstep re-send
     ctl_timeout_ms: float | None = None
     signing_key_file: str | None = None  # the path; the env variable is inherited as is
+    impair_side: str = "both"            # both, vehicle (states) or controller (commands)
 
     @classmethod
     def from_args(cls, args) -> "LinkOptions":
         o = cls(getattr(args, "impair", None), getattr(args, "timeout_ms", None),
-                getattr(args, "ctl_timeout_ms", None), getattr(args, "signing_key_file", None))
+                getattr(args, "ctl_timeout_ms", None), getattr(args, "signing_key_file", None),
+                getattr(args, "impair_side", "both"))
         o.check()
         return o
 
     def check(self) -> None:
-        parse_impair(self.impair)
+        if self.impair_side not in ("both", "vehicle", "controller"):
+            raise OptionError("impair_side must be both, vehicle or controller")
+        try:
+            parse_impair(self.impair)
+        except ImpairError as e:
+            raise OptionError(str(e)) from None
         self.key()
 
     def key(self):
@@ -114,7 +124,7 @@ class LinkOptions:
         if self.signing_key_file:
             out += ["--signing-key-file", str(self.signing_key_file)]
         spec = parse_impair(self.impair)
-        if spec is not None:
+        if spec is not None and self.impair_side in ("both", process):
             off = 1 if process == "vehicle" else 2
             s = dict(spec, seed=spec["seed"] * 10 + off)
             out += ["--impair", ",".join(f"{k}={v!r}" for k, v in s.items())]
@@ -128,6 +138,7 @@ class LinkOptions:
     def summary(self) -> dict:
         """For the flight's metadata: never the key, only whether signing was on."""
         return {"signing": str(self.key() is not None).lower(), "impair": self.impair or "",
+                "impair_side": self.impair_side,
                 "timeout_ms": "" if self.timeout_ms is None else repr(self.timeout_ms),
                 "ctl_timeout_ms": "" if self.ctl_timeout_ms is None else
                 repr(self.ctl_timeout_ms)}
