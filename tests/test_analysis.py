@@ -145,3 +145,15 @@ def test_report_json_on_a_flight_shorter_than_the_skip(tmp_path, root):
     report(sc, logs, json_path=out, stream=None)
     data = _json.loads(out.read_text())
     assert "smc" in data["laws"]
+
+
+def test_parallel_fly_equals_serial(root):
+    import numpy as _np
+    from quadftc_sitl.analysis.compare import fly
+    from quadftc_sitl.scenario import load_scenario
+    sc = load_scenario(root / "scenarios" / "scenario1.toml")
+    a = fly(sc, ["smc", "nn_anftsmc"], steps=400, stream=None, jobs=1)
+    b = fly(sc, ["smc", "nn_anftsmc"], steps=400, stream=None, jobs=2)
+    assert list(b) == ["smc", "nn_anftsmc"]
+    for k in a:
+        assert _np.array_equal(a[k].attitude, b[k].attitude) and _np.array_equal(a[k].motors, b[k].motors)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -34,23 +35,41 @@ def title(label: str) -> str:
 
 # --------------------------------------------------------------------------------- flying
 
-def fly(scenario, laws=DEFAULT_LAWS, preset: str = "tuned", steps: int | None = None,
-        stream=sys.stdout) -> dict:
-    """Fly each law (``NAME`` or ``NAME@PRESET``) on ``scenario``; one progress line per law."""
+def _fly_one(scenario, label: str, preset: str, n: int):
     from ..core.sim import simulate
-    logs = {}
+    name, _, p = label.partition("@")
+    t0 = time.perf_counter()
+    log = simulate(scenario, name, p or preset, steps=n)
+    log.law = label
+    return log, time.perf_counter() - t0
+
+
+def fly(scenario, laws=DEFAULT_LAWS, preset: str = "tuned", steps: int | None = None,
+        stream=sys.stdout, jobs: int = 1) -> dict:
+    """Fly each law (``NAME`` or ``NAME@PRESET``) on ``scenario``; one progress line per law.
+
+    ``jobs`` > 1 flies laws in parallel processes: the flights are independent and each is
+    deterministic, so the logs are the same as flown one after the other.
+    """
     n = scenario.steps if steps is None else min(steps, scenario.steps)
-    for label in laws:
-        name, _, p = label.partition("@")
-        t0 = time.perf_counter()
-        log = simulate(scenario, name, p or preset, steps=n)
-        log.law = label
-        logs[label] = log
+
+    def said(label, log, wall):
         if stream is not None:
-            print(f"  flew {title(label):<22} preset {p or preset:<6} "
-                  f"{n * scenario.dt_s:6.1f} s simulated in {time.perf_counter() - t0:5.1f} s "
-                  f"wall", file=stream, flush=True)
-    return logs
+            p = label.partition("@")[2] or preset
+            print(f"  flew {title(label):<22} preset {p:<6} {n * scenario.dt_s:6.1f} s "
+                  f"simulated in {wall:5.1f} s wall", file=stream, flush=True)
+        return log
+
+    jobs = max(1, min(jobs, len(laws)))
+    if jobs == 1:
+        return {label: said(label, *_fly_one(scenario, label, preset, n)) for label in laws}
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        futs = {ex.submit(_fly_one, scenario, label, preset, n): label for label in laws}
+        done = {}
+        for f in as_completed(futs):
+            done[futs[f]] = said(futs[f], *f.result())
+    return {label: done[label] for label in laws}
 
 
 # --------------------------------------------------------------------------------- tables
@@ -323,6 +342,9 @@ def register(sub) -> None:
     p.add_argument("--json", dest="json_path", default=None, help="write the numbers as JSON")
     p.add_argument("--figures", default=None, help="directory for PNG figures")
     p.add_argument("--steps", type=int, default=None, help="fly only this many steps")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="laws flown in parallel processes (default: one per CPU; results are "
+                        "the same for any value)")
     p.add_argument("--skip", type=float, default=DEFAULT_SKIP_S,
                    help=f"initial transient left out of the pre-fault window (s, default "
                         f"{DEFAULT_SKIP_S:g})")
@@ -349,7 +371,7 @@ def main(args) -> int:
     sc = load_scenario(resolve_scenario(args.scenario))
     print(f"{sc.name}: {sc.description} ({sc.duration_s:g} s at {1 / sc.dt_s:g} Hz)", flush=True)
     t0 = time.perf_counter()
-    logs = fly(sc, laws, args.preset, args.steps)
+    logs = fly(sc, laws, args.preset, args.steps, jobs=args.jobs)
     print(f"  all laws in {time.perf_counter() - t0:.1f} s", flush=True)
     report(sc, logs, args.figures, args.json_path, skip_s=args.skip, band_rad=args.band)
     return 0
