@@ -332,7 +332,7 @@ class ControllerNode:
                     continue
                 for m in sim.recv(self.last_ns):
                     try:
-                        if m.id == HIL_STATE_QUATERNION:
+                        if m.get_msgId() == HIL_STATE_QUATERNION:   # m.id: a field
                             self.handle_state(m)
                         else:
                             self.handle(m)

@@ -748,7 +748,7 @@ class VehicleNode:
             if not sim.wait(min(deadline, self.next_hk) - now):
                 continue
             for m in sim.recv(ns):
-                if m.id == HIL_ACTUATOR_CONTROLS:
+                if m.get_msgId() == HIL_ACTUATOR_CONTROLS:   # not m.id: a field
                     if m.time_usec == awaited and controls is None:
                         controls = m.controls
                     else:
@@ -786,7 +786,7 @@ class VehicleNode:
             if not sim.wait(min(t_next, self.next_hk) - now):
                 continue
             for m in sim.recv(ns):
-                if m.id == HIL_ACTUATOR_CONTROLS:
+                if m.get_msgId() == HIL_ACTUATOR_CONTROLS:   # not m.id: a field
                     if last_t < m.time_usec <= awaited:
                         newest, last_t = m.controls, m.time_usec
                         got_current = got_current or m.time_usec == awaited
