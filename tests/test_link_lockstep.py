@@ -43,9 +43,9 @@ def flights(tmp_path_factory):
     path = d / "linktest.toml"
     path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix()))
     out = {}
-    for run in ("a", "b"):
+    for run, record in (("a", "vehicle"), ("b", "full")):   # b: both ends of the sim link
         r = run_flights(str(path), ["nn_anftsmc"], out=str(d / run), gcs="none", quiet=True,
-                        progress=False, report=False)
+                        progress=False, report=False, record=record)
         out[run] = r
     return load_scenario(path), out
 
@@ -86,18 +86,29 @@ def test_two_runs_identical(flights):
         assert np.array_equal(a.internals[k], b.internals[k]), k
 
 
-def test_mcap_holds_every_frame(flights):
+@pytest.mark.parametrize("run", ["a", "b"])
+def test_mcap_holds_every_frame(flights, run):
     _, out = flights
-    mcap = out["a"]["results"]["nn_anftsmc"]["mcap"]
+    mcap = out[run]["results"]["nn_anftsmc"]["mcap"]
     counts = channel_counts(mcap)
     stats = {k: json.loads(v) for k, v in metadata(mcap)["quadftc.link.stats"].items()}
     reported = flight_counts(stats)
     raw = {t: n for t, n in counts.items() if t.endswith("/raw")}
     assert raw == reported
-    # both ends of the sim link and of the driver link are there
-    for t in ("/sim/tx/raw", "/sim/rx/raw", "/sim_ctl/tx/raw", "/sim_ctl/rx/raw",
-              "/cmd/rx/raw", "/cmd/tx/raw", "/driver/tx/raw", "/driver/rx/raw"):
+    # every frame sent on the sim link arrived: the vehicle's side is recorded, the
+    # controller's counted (run b, --record full: recorded too); the driver link both ends
+    both = flight_counts(stats, all_counted=True)
+    assert both["/sim/tx/raw"] == both["/sim_ctl/rx/raw"]
+    # (a controller HEARTBEAT may still be in flight when both processes stop)
+    assert 0 <= both["/sim_ctl/tx/raw"] - both["/sim/rx/raw"] <= 1
+    assert both["/cmd/tx/raw"] == both["/driver/rx/raw"]
+    assert both["/cmd/rx/raw"] == both["/driver/tx/raw"]
+    recorded = ("/sim/tx/raw", "/sim/rx/raw", "/cmd/rx/raw", "/cmd/tx/raw", "/driver/tx/raw",
+                "/driver/rx/raw") + (("/sim_ctl/tx/raw", "/sim_ctl/rx/raw") if run == "b" else ())
+    for t in recorded:
         assert raw.get(t, 0) > 0, t
+    if run == "a":
+        assert "/sim_ctl/tx/raw" not in raw and both["/sim_ctl/rx/raw"] >= 1000
     assert counts["/sim/tx/HIL_STATE_QUATERNION"] >= 1000
     assert counts["/controller/internals"] == 1000
     assert stats["vehicle"]["steps"] == 1000 and stats["controller"]["steps"] == 1000

@@ -68,6 +68,8 @@ def row_schema(law) -> list[tuple[str, int]]:
 
 
 class ControllerNode:
+    record_internals = True   # the per-step row to /controller/internals (quadftc run --record)
+
     def __init__(self, scenario, law: str, preset: str, sim_url: str, tap: Tap,
                  quiet: bool = False):
         self.scenario = scenario
@@ -138,12 +140,13 @@ class ControllerNode:
         self.steps += 1
         fc = self.fc
         st = fc.last
-        v = fc.vehicle
-        vals = [obs.t_s, *obs.attitude, *st.reference, *wrap_err(obs.attitude, st.reference),
-                *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
-        for vv in self.law.internals().values():
-            vals.extend(vv)
-        self.tap.record(K_ROW, ns, self.row.pack(*vals))
+        if self.record_internals:
+            v = fc.vehicle
+            vals = [obs.t_s, *obs.attitude, *st.reference, *wrap_err(obs.attitude, st.reference),
+                    *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
+            for vv in self.law.internals().values():
+                vals.extend(vv)
+            self.tap.record(K_ROW, ns, self.row.pack(*vals))
         if self.steps % self.target_every == 1 or self.target_every == 1:
             self.send_attitude_target(obs.t_s, st)
 
@@ -375,6 +378,11 @@ def register(sub) -> None:
                    help="busy-poll the sim link this long before blocking (default 200 us; "
                         "0 = always block)")
     p.add_argument("--record-fd", type=int, default=None, help=argparse.SUPPRESS)
+    # what goes to the recorder (quadftc run --record): frames are counted either way
+    p.add_argument("--no-record-frames", dest="record_frames", action="store_false",
+                   help=argparse.SUPPRESS)
+    p.add_argument("--no-record-internals", dest="record_internals", action="store_false",
+                   help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
     add_controller_link_args(p)
     p.set_defaults(func=main)
@@ -382,7 +390,7 @@ def register(sub) -> None:
 
 def main(args) -> int:
     scenario = load_scenario(resolve_scenario(args.scenario))
-    tap = tap_from_fd(args.record_fd)
+    tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)
     try:
         node.setup_links(key_from_args(args), impair_from_args(args),
@@ -391,6 +399,7 @@ def main(args) -> int:
         print(f"quadftc controller: {e}", file=sys.stderr)
         return 2
     node.sim.spin_s = max(0.0, args.spin_us) * 1e-6
+    node.record_internals = args.record_internals
     tap.record(K_HELLO, 0, json.dumps({"process": "controller",
                                        "urls": {"sim": node.sim.url},
                                        "bound": "%s:%d" % node.sim.sock.getsockname()}).encode())

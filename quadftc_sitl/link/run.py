@@ -31,6 +31,13 @@ from .transport import (DIRS, K_FRAME, K_HELLO, K_JSON, K_ROW, K_ROWSCHEMA, K_ST
                         REC_HEADER, Tap)
 
 ALL_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
+# What goes into the MCAP (every frame is counted either way; the counts are in the
+# quadftc.link.stats metadata, so a test can still see that every frame sent arrived):
+#   vehicle  every frame of every link as the vehicle and the driver saw them, the
+#            controller's internals; the controller's side of the sim link counted only
+#   full     also the controller's side of the sim link (both ends of every sim frame)
+#   off      no frames and no internals (the speed of the bare loop); metadata and stats only
+RECORD_LEVELS = ("vehicle", "full", "off")
 INTERNALS_TOPIC = "/controller/internals"
 
 
@@ -58,14 +65,15 @@ class RecorderSink:
 class SinkTap(Tap):
     """The driver's tap: frames go straight to the recorder (same process)."""
 
-    def __init__(self, sink: RecorderSink):
-        super().__init__(None)
+    def __init__(self, sink: RecorderSink, frames: bool = True):
+        super().__init__(None, frames=frames)
         self.sink = sink
 
     def frame(self, link, direction, sim_ns, data) -> None:
         key = (link, direction)
         self.counts[key] = self.counts.get(key, 0) + 1
-        self.sink.frame(LINKS[link], DIRS[direction], data, self.sink.sim_ns, time.time_ns())
+        if self.frames:
+            self.sink.frame(LINKS[link], DIRS[direction], data, self.sink.sim_ns, time.time_ns())
 
 
 class Collector(threading.Thread):
@@ -175,13 +183,21 @@ class Flight:
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
                  steps: int | None = None, quiet: bool = False, progress: bool = True,
-                 spin_us: float = 200.0):
+                 spin_us: float = 200.0, record: str = "vehicle"):
         self.scenario_path, self.scenario, self.law, self.preset = scenario_path, scenario, \
             law, preset
         self.out, self.realtime, self.speed, self.gcs = out, realtime, speed, gcs
         self.steps = scenario.steps if steps is None else min(steps, scenario.steps)
         self.quiet, self.show_progress = quiet, progress
         self.spin = ["--spin-us", repr(0.0 if realtime else float(spin_us))]
+        if record not in RECORD_LEVELS:
+            raise ValueError(f"record must be one of {RECORD_LEVELS}, got {record!r}")
+        self.record = record
+        off = record == "off"
+        self.record_flags = {
+            "vehicle": ["--no-record-frames"] if off else [],
+            "controller": ([] if record == "full" else ["--no-record-frames"])
+            + (["--no-record-internals"] if off else [])}
         self.procs: dict[str, subprocess.Popen] = {}
         self.collectors: list[Collector] = []
         self.result: dict = {}
@@ -247,20 +263,22 @@ class Flight:
             self._spawn("vehicle", ["vehicle", "--scenario", str(self.scenario_path),
                                     "--sim", "udpin:127.0.0.1:0", "--gcs", self.gcs,
                                     "--cmd", "udpin:127.0.0.1:0", "--start-paused", *mode,
-                                    *self.spin])
+                                    *self.spin, *self.record_flags["vehicle"]])
             urls = self._wait_hello("vehicle")["urls"]
             self._spawn("controller", ["controller", "--law", self.law, "--preset", self.preset,
                                        "--scenario", str(self.scenario_path), "--sim",
-                                       urls["sim"].replace("udpin:", "udpout:"), *self.spin])
+                                       urls["sim"].replace("udpin:", "udpout:"), *self.spin,
+                                       *self.record_flags["controller"]])
             self._wait_hello("controller")
             rec.add_metadata("quadftc.run", {
                 "scenario": sc.name, "scenario_path": str(self.scenario_path), "law": self.law,
                 "preset": self.preset, "mode": "realtime" if self.realtime else "lockstep",
-                "speed": self.speed, "spin_us": self.spin[1], "dt_s": sc.dt_s, "steps": self.steps,
+                "speed": self.speed, "spin_us": self.spin[1], "record": self.record, "dt_s": sc.dt_s, "steps": self.steps,
                 "duration_s": self.steps * sc.dt_s, "gcs": self.gcs,
                 "vehicle_urls": json.dumps(urls), "git": git_revision(),
                 "python": platform.python_version(), "platform": platform.platform()})
-            driver = GroundScript(urls["cmd"].replace("udpin:", "udpout:"), SinkTap(self.sink),
+            driver = GroundScript(urls["cmd"].replace("udpin:", "udpout:"),
+                                  SinkTap(self.sink, frames=self.record != "off"),
                                   sim_ns=lambda: self.sink.sim_ns)
             driver.abort = lambda: not self._children_alive()
             lo = self.link_options or LinkOptions()
@@ -316,6 +334,7 @@ class Flight:
                 p.wait()
         for c in self.collectors:
             c.join(timeout=30)
+        self.driver_frames_recorded = self.record != "off"
         if driver is not None:
             self.driver_counts = driver.ep.tap.counts_by_name()
             driver.close()
@@ -326,7 +345,9 @@ class Flight:
         try:
             st = {"vehicle": self.sink.stats.get("vehicle", {}),
                   "controller": self.sink.stats.get("controller", {}),
-                  "driver": {"counts": self.driver_counts}, "run": self.result,
+                  "driver": {"counts": self.driver_counts,
+                             "frames_recorded": self.driver_frames_recorded},
+                  "run": self.result,
                   "errors": self.sink.errors,
                   "exit_codes": {k: p.returncode for k, p in self.procs.items()}}
             self.stats = st
@@ -339,11 +360,15 @@ class Flight:
                 rec.close()
 
 
-def flight_counts(stats: dict) -> dict[str, int]:
-    """Frames per MCAP raw topic as the processes counted them (vehicle, controller, driver)."""
+def flight_counts(stats: dict, all_counted: bool = False) -> dict[str, int]:
+    """Frames per MCAP raw topic as the processes counted them (vehicle, controller, driver),
+    of the processes whose frames were recorded (``all_counted``: of every process)."""
     out = {}
     for proc in ("vehicle", "controller", "driver"):
-        for k, n in stats.get(proc, {}).get("counts", {}).items():
+        st = stats.get(proc, {})
+        if not all_counted and not st.get("frames_recorded", True):
+            continue
+        for k, n in st.get("counts", {}).items():
             link, d = k.split("/")
             out[f"/{link}/{d}/raw"] = out.get(f"/{link}/{d}/raw", 0) + n
     return out
@@ -351,7 +376,7 @@ def flight_counts(stats: dict) -> dict[str, int]:
 
 def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=False, speed=1.0,
                 gcs="none", steps=None, quiet=False, progress=True, report=True,
-                spin_us=200.0, link_options: LinkOptions | None = None) -> dict:
+                spin_us=200.0, record="vehicle", link_options: LinkOptions | None = None) -> dict:
     path = resolve_scenario(scenario_arg)
     sc = load_scenario(path)
     out_dir = Path(out) / sc.name
@@ -359,7 +384,7 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
     from ..recording.flightlog import load_flight
     for law in laws:
         f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress,
-                   spin_us)
+                   spin_us, record)
         if link_options is not None:
             f.link_options = link_options
         mcap = f.fly()
@@ -372,7 +397,8 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
             print(f"[{law}] {mcap}: {f.result.get('steps_per_s', 0):.0f} steps/s, "
                   f"resends {v.get('resends')}, late {v.get('late')}, refused "
                   f"{v.get('refused')}", file=sys.stderr, flush=True)
-        logs[law] = load_flight(mcap)[0]
+        if record != "off":   # no internals recorded: no FlightLog
+            logs[law] = load_flight(mcap)[0]
     if report and logs:
         from ..analysis import compare
         compare.report(sc, logs, out_dir=out_dir, json_path=out_dir / "comparison.json")
@@ -399,6 +425,10 @@ def register(sub) -> None:
     p.add_argument("--spin-us", type=float, default=200.0,
                    help="lockstep busy-poll before blocking, both processes (default 200 us; "
                         "0: one busy core instead of two, about half the speed)")
+    p.add_argument("--record", default="vehicle", choices=RECORD_LEVELS,
+                   help="vehicle (default): every frame as the vehicle and the driver saw "
+                        "them, and the controller's internals; full: also the controller's "
+                        "side of the sim link; off: counts and metadata only (no report)")
     p.add_argument("--quiet", action="store_true", help="children's log lines off")
     add_run_link_args(p)
     p.set_defaults(func=main)
@@ -427,7 +457,8 @@ def main(args) -> int:
     signal.signal(signal.SIGTERM, _term)
     try:
         run_flights(args.scenario, laws, args.preset, args.out, realtime, speed, args.gcs,
-                    args.steps, args.quiet, True, not args.no_report, args.spin_us)
+                    args.steps, args.quiet, True, not args.no_report, args.spin_us,
+                    args.record)
     except DriverError as e:
         print(f"quadftc run: error: {e}", file=sys.stderr)
         return 1

@@ -42,10 +42,15 @@ _FLUSH_BYTES = 64 * 1024
 
 
 class Tap:
-    """Counts every frame per (link, direction) and, if given a stream, forwards it."""
+    """Counts every frame per (link, direction) and, if given a stream, forwards it.
 
-    def __init__(self, sock: socket.socket | None = None, flush_interval_s: float = 0.02):
+    ``frames=False``: frames are counted only (the stream still carries the other records:
+    hello, stats, rows, JSON); the counts go out with the stats, ``frames_recorded`` says which."""
+
+    def __init__(self, sock: socket.socket | None = None, flush_interval_s: float = 0.02,
+                 frames: bool = True):
         self.sock = sock
+        self.frames = frames
         self.buf = bytearray()
         self.counts: dict[tuple[int, int], int] = {}
         self.flush_interval_s = flush_interval_s
@@ -56,7 +61,7 @@ class Tap:
     def frame(self, link: int, direction: int, sim_ns: int, data: bytes) -> None:
         key = (link, direction)
         self.counts[key] = self.counts.get(key, 0) + 1
-        if self.sock is not None:
+        if self.sock is not None and self.frames:
             self.buf += REC_HEADER.pack(K_FRAME, link, direction, sim_ns, time.time_ns(), len(data))
             self.buf += data
             if len(self.buf) >= _FLUSH_BYTES:
@@ -93,6 +98,7 @@ class Tap:
 
     def close(self, stats: dict | None = None) -> None:
         if stats is not None:
+            stats = {**stats, "frames_recorded": self.sock is not None and self.frames}
             self.record(K_STATS, 0, json.dumps(stats).encode())
         self.flush()
         if self.sock is not None:
@@ -104,12 +110,12 @@ class Tap:
             self.sock = None
 
 
-def tap_from_fd(fd: int | None) -> Tap:
+def tap_from_fd(fd: int | None, frames: bool = True) -> Tap:
     if fd is None or fd < 0:
         return Tap(None)
     s = socket.socket(fileno=fd)
     s.setblocking(True)
-    return Tap(s)
+    return Tap(s, frames=frames)
 
 
 # -- connection strings ------------------------------------------------------------------------

@@ -891,6 +891,8 @@ def add_vehicle_args(p) -> None:
                    help="lockstep: busy-poll the sim link this long before blocking (default "
                         "200 us; 0 = always block, one busy core instead of two)")
     p.add_argument("--record-fd", type=int, default=None, help=argparse_suppress())
+    p.add_argument("--no-record-frames", dest="record_frames", action="store_false",
+                   help=argparse_suppress())   # count frames, do not forward them
     p.add_argument("--quiet", action="store_true")
     add_vehicle_link_args(p)
 
@@ -905,7 +907,7 @@ def main(args) -> int:
     if not (math.isfinite(args.speed) and 0.01 <= args.speed <= 1000):
         print("quadftc vehicle: --speed must be in [0.01, 1000]", file=sys.stderr)
         return 2
-    tap = tap_from_fd(args.record_fd)
+    tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     gcs = []
     if args.gcs and args.gcs != "none":
         gcs.append((args.gcs, "gcs", True))
