@@ -1,29 +1,44 @@
 #!/usr/bin/env python3
 """quadftc-sitl benchmark: every figure beside a baseline measured in the same run.
 
-    python tools/bench.py            # full run (a few minutes at most), prints the table
+    python tools/bench.py            # full run (under three minutes), prints the table
     python tools/bench.py --json OUT # the same figures, machine-readable
     python tools/bench.py --quick    # tiny configuration (the test suite runs this)
 
 Shared machines are noisy: compare ratios within one run, not absolute times across runs.
 
 Figures:
- 1. raw UDP round trip, two Python processes bouncing a 60-byte datagram on 127.0.0.1
- 2. lockstep SITL at 1 kHz over UDP with MCAP recording (steps/s, real-time factor, ratio to 1)
- 3. the same without recording (the cost of recording is 1 - (2)/(3))
- 4. in-process simulation (flight core, no network): steps/s and real-time factor
- 5. controller step per law: median and 99th percentile µs
- 6. MCAP: frames/s written and read back; report from a log, seconds per flight-minute
- 7. peak RSS of each process in (2); and a long flight vs a short one (memory stays flat)
+ 1. raw UDP round trip, two Python processes bouncing a 60-byte datagram on 127.0.0.1, both
+    blocking in recvfrom, and both busy-polling (select with timeout 0, as the lockstep loop's
+    --spin-us does): the floor under any two-process lockstep loop in Python. The loop spins,
+    so the spinning round trip is the fair baseline for (2) and (3).
+ 2. lockstep SITL at 1 kHz over UDP with MCAP recording: the real ``quadftc run`` machinery
+    (``link.run.Flight``: vehicle and controller processes, the driver landing the faults, the
+    recorder) flying scenario2 (100 s) with NN-ANFTSMC; steps/s, real-time factor, ratio to (1)
+ 3. the same with recording off (``--record off``); the cost of recording is 1 - (2)/(3).
+    Beside them, short flights with one thing changed back, in the same run: pymavlink's codec
+    on the sim link, both ends of the sim link recorded (``--record full``), no busy-poll
+ 4. in-process simulation (``core.sim.simulate``, no network): steps/s and real-time factor
+ 5. controller step per law (law + altitude hold + mixer) on real states: median and p99 µs
+ 6. MCAP: frames/s written and read back; the recorder's frame path old vs new
+    (``recording.bench.compare``); a report from the MCAP of (2) (``recording.load_flight`` +
+    ``analysis.compare.report``, no figures): seconds per flight-minute
+ 7. peak RSS of each process of (2): vehicle and controller (``ru_maxrss`` at exit, in their
+    stats), the run process while flying and recording, and separately while building the
+    FlightLog and report afterwards (VmHWM reset with /proc/self/clear_refs); and memory
+    flatness: a 1-minute flight vs a long one (as long as fits the budget, up to 10 min),
+    recording on, each process within 10 %
 """
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import platform
+import re
+import select
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -36,14 +51,21 @@ sys.path.insert(0, str(ROOT))
 from quadftc_sitl.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "scenario2.toml"
+LAW = "nn_anftsmc"
 PAYLOAD = bytes(60)
+BUDGET_S = 170.0          # the whole run stays under three minutes
 
 _ECHO = r"""
-import socket, sys
+import select, socket, sys
+spin = sys.argv[1] == "spin"
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", 0))
+s.setblocking(not spin)
 print(s.getsockname()[1], flush=True)
 while True:
+    if spin:
+        while not select.select([s], [], [], 0)[0]:
+            pass
     data, addr = s.recvfrom(2048)
     if data == b"stop":
         break
@@ -51,23 +73,32 @@ while True:
 """
 
 
-def raw_udp_round_trip(seconds: float) -> dict:
+def raw_udp_round_trip(seconds: float, spin: bool = False) -> dict:
     """Figure 1: the floor under any two-process lockstep loop in Python."""
-    echo = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+    echo = subprocess.Popen([sys.executable, "-c", _ECHO, "spin" if spin else "block"],
+                            stdout=subprocess.PIPE, text=True)
     try:
         port = int(echo.stdout.readline())
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.settimeout(2.0)
+        s.settimeout(None if spin else 2.0)
+        s.setblocking(not spin)
         dst = ("127.0.0.1", port)
-        for _ in range(200):  # warm up
+        sel = select.select
+
+        def one():
             s.sendto(PAYLOAD, dst)
+            if spin:
+                while not sel([s], [], [], 0)[0]:
+                    pass
             s.recvfrom(2048)
+
+        for _ in range(200):  # warm up
+            one()
         n, t0 = 0, time.perf_counter()
         deadline = t0 + seconds
         while True:
             for _ in range(500):
-                s.sendto(PAYLOAD, dst)
-                s.recvfrom(2048)
+                one()
             n += 500
             if time.perf_counter() >= deadline:
                 break
@@ -75,10 +106,11 @@ def raw_udp_round_trip(seconds: float) -> dict:
         s.sendto(b"stop", dst)
     finally:
         echo.wait(timeout=5)
-    return {"round_trips_per_s": n / el, "us_per_round_trip": el / n * 1e6}
+    return {"mode": "spin" if spin else "blocking", "round_trips_per_s": n / el,
+            "us_per_round_trip": el / n * 1e6}
 
 
-def in_process(seconds_sim: float, law: str = "nn_anftsmc") -> dict:
+def in_process(seconds_sim: float, law: str = LAW) -> dict:
     """Figure 4: the flight core alone."""
     from quadftc_sitl.core.sim import simulate
     sc = load_scenario(SCENARIO)
@@ -118,9 +150,11 @@ def controller_steps(n: int) -> dict:
 
 
 def mcap_figures(n: int) -> dict:
-    """Figure 6 (first half): recorder throughput, written and read back."""
+    """Figure 6 (first half): recorder throughput, written and read back, and the recorder's
+    frame path before (pymavlink parser, message_to_json, mcap's Writer) and after."""
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink.dialects.v20 import common as m
+    from quadftc_sitl.recording.bench import compare
     from quadftc_sitl.recording.logtools import iter_frames
     from quadftc_sitl.recording.recorder import FlightRecorder
     mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -144,45 +178,189 @@ def mcap_figures(n: int) -> dict:
         k = sum(1 for _ in iter_frames(path))
         r = time.perf_counter() - t0
         size = path.stat().st_size
+    c = compare(max(200, n // 3), repeat=2)
     return {"frames": n, "write_frames_per_s": n / w, "read_frames_per_s": k / r,
-            "bytes_per_frame": size / n}
+            "bytes_per_frame": size / n,
+            "frame_path_us": {"before": c["before"]["mean_us"], "after": c["after"]["mean_us"],
+                              "speedup": c["speedup"]}}
 
 
+# -- the two-process lockstep loop (figures 2, 3, 6b, 7) -------------------------------------
+def scenario_copy(duration_s: float, directory: Path) -> Path:
+    """scenario2 with another duration (same faults, plant and reference), vehicle path absolute."""
+    text = SCENARIO.read_text()
+    vehicle = (SCENARIO.parent / re.search(r'^vehicle\s*=\s*"([^"]+)"', text, re.M).group(1))
+    text = re.sub(r"^duration_s\s*=.*$", f"duration_s = {duration_s!r}", text, count=1, flags=re.M)
+    text = re.sub(r'^vehicle\s*=.*$', f"vehicle = {json.dumps(str(vehicle.resolve()))}", text,
+                  count=1, flags=re.M)
+    path = directory / f"scenario2_{duration_s:g}s.toml"
+    path.write_text(text)
+    return path
+
+
+def _vm_hwm_kib() -> int | None:
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def _reset_hwm() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")   # resets the peak RSS (VmHWM) to the current RSS
+        return True
+    except OSError:
+        return False
+
+
+def flight_child(spec: dict) -> dict:
+    """Run in a fresh process (so the run process's memory is its own): one Flight, and the
+    report from its MCAP if asked."""
+    import resource
+
+    from quadftc_sitl.link.run import Flight
+    path = Path(spec["scenario"])
+    sc = load_scenario(path)
+    out = Path(spec["out"])
+    f = Flight(path, sc, spec.get("law", LAW), "tuned", out, steps=spec.get("steps"), quiet=True,
+               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"])
+    mcap = f.fly()
+    st = f.stats
+    res = dict(f.result)
+    res.pop("injected", None)
+    res["mcap"] = str(mcap)
+    res["resends"] = st["vehicle"].get("resends")
+    res["errors"] = st.get("errors", [])
+    res["peak_rss_mib"] = {
+        "vehicle": st["vehicle"].get("max_rss_kib", 0) / 1024,
+        "controller": st["controller"].get("max_rss_kib", 0) / 1024,
+        "run (flying + recording)": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    if spec.get("report"):
+        from quadftc_sitl.analysis.compare import report
+        from quadftc_sitl.recording import load_flight
+        separate = _reset_hwm()
+        t0 = time.perf_counter()
+        log, scenario, _ = load_flight(mcap)
+        t1 = time.perf_counter()
+        report(scenario, {LAW: log}, stream=io.StringIO())
+        t2 = time.perf_counter()
+        minutes = len(log.t) * sc.dt_s / 60.0
+        res["report"] = {"load_s": t1 - t0, "report_s": t2 - t1,
+                         "s_per_flight_minute": (t2 - t0) / minutes, "flight_minutes": minutes}
+        hwm = _vm_hwm_kib()
+        key = "run (FlightLog + report)" if separate else "run (whole process)"
+        res["peak_rss_mib"][key] = (hwm or 0) / 1024
+    if not spec.get("keep"):
+        try:
+            os.unlink(mcap)
+        except OSError:
+            pass
+    return res
+
+
+def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = None,
+             spin_us: float = 200.0, codec: str = "fast", report: bool = False) -> dict:
+    """One flight through ``flight_child`` in a fresh Python process."""
+    spec = {"scenario": str(scenario), "out": str(workdir / f"{record}-{codec}-{spin_us:g}"),
+            "record": record, "steps": steps, "spin_us": spin_us, "report": report}
+    env = dict(os.environ, QUADFTC_SIM_CODEC=codec)
+    p = subprocess.run([sys.executable, __file__, "--flight-child", json.dumps(spec)], env=env,
+                       capture_output=True, text=True, timeout=600)
+    if p.returncode != 0:
+        raise RuntimeError(f"lockstep flight failed ({spec}):\n{p.stderr[-3000:]}")
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    res.update(record=record, codec=codec, spin_us=spin_us)
+    res["real_time_factor"] = res.pop("rtf")
+    return res
+
+
+# -- output ------------------------------------------------------------------------------------
 def machine() -> dict:
     return {"python": platform.python_version(), "machine": platform.machine(),
             "cpus": os.cpu_count(), "system": platform.platform()}
 
 
-def table(res: dict) -> str:
-    lines = [f"quadftc-sitl benchmark  ({res['machine']['system']}, {res['machine']['cpus']} "
-             f"cpus, Python {res['machine']['python']})", ""]
-    raw = res["raw_udp"]
-    lines.append(f"1 raw UDP round trip        {raw['round_trips_per_s']:10.0f} rt/s   "
-                 f"({raw['us_per_round_trip']:.1f} µs)   baseline")
-    for key, label in (("lockstep_recorded", "2 lockstep SITL + MCAP   "),
-                       ("lockstep_unrecorded", "3 lockstep SITL, no MCAP "),):
+def rows(res: dict) -> list[tuple]:
+    """(figure, value, baseline, ratio, target, met) for the table; None where not applicable."""
+    out = []
+    raw, spin = res["raw_udp"], res["raw_udp_spin"]
+    out.append(("1 raw UDP round trip, blocking", f"{raw['round_trips_per_s']:.0f} rt/s "
+                f"({raw['us_per_round_trip']:.1f} µs)", "", "", "", None))
+    out.append(("1 raw UDP round trip, spinning", f"{spin['round_trips_per_s']:.0f} rt/s "
+                f"({spin['us_per_round_trip']:.1f} µs)", "", "", "fair baseline for 2, 3", None))
+    base = spin["round_trips_per_s"]
+    rec, unrec = res["lockstep_recorded"], res["lockstep_unrecorded"]
+    for label, x in (("2 lockstep SITL + MCAP", rec), ("3 lockstep SITL, no MCAP", unrec)):
+        out.append((label, f"{x['steps_per_s']:.0f} steps/s, RTF {x['real_time_factor']:.1f}x",
+                    f"{base:.0f} rt/s (1, spin)", f"{x['steps_per_s'] / base:.2f}",
+                    "RTF >= 10x" if x is rec else "", x["real_time_factor"] >= 10 if x is rec
+                    else None))
+    out.append(("2 ... vs half of (1) spinning", f"{rec['steps_per_s']:.0f} steps/s",
+                f"{base / 2:.0f}", f"{rec['steps_per_s'] / (base / 2):.2f}", ">= 1",
+                rec["steps_per_s"] >= base / 2))
+    cost = 1 - rec["steps_per_s"] / unrec["steps_per_s"]
+    out.append(("  recording cost 1-(2)/(3)", f"{cost * 100:.1f} %", "", "", "<= 15 %",
+                cost <= 0.15))
+    for key, label in (("ab_pymavlink", "  A/B: pymavlink codec (before)"),
+                       ("ab_full", "  A/B: --record full (before)"),
+                       ("ab_nospin", "  A/B: --spin-us 0")):
         if key in res:
-            x = res[key]
-            lines.append(f"{label}   {x['steps_per_s']:10.0f} steps/s  RTF {x['real_time_factor']:6.1f}x"
-                         f"   {x['steps_per_s'] / raw['round_trips_per_s']:.2f} of (1)")
-    if "lockstep_recorded" in res and "lockstep_unrecorded" in res:
-        cost = 1 - res["lockstep_recorded"]["steps_per_s"] / res["lockstep_unrecorded"]["steps_per_s"]
-        lines.append(f"  recording cost            {cost * 100:9.1f} %  of loop speed (target <= 15 %)")
+            a, b = res[key], res["ab_reference"]
+            out.append((label, f"{a['steps_per_s']:.0f} steps/s",
+                        f"{b['steps_per_s']:.0f} (now, same length)",
+                        f"{b['steps_per_s'] / a['steps_per_s']:.2f}x faster now", "", None))
     ip = res["in_process"]
-    lines.append(f"4 in-process simulation     {ip['steps_per_s']:10.0f} steps/s  RTF "
-                 f"{ip['real_time_factor']:6.1f}x   ({ip['law']}, target >= 50x)")
-    lines.append("5 controller step           median    p99   (µs; NN-ANFTSMC target < 20)")
+    out.append(("4 in-process simulation", f"{ip['steps_per_s']:.0f} steps/s, RTF "
+                f"{ip['real_time_factor']:.1f}x", "", "", "RTF >= 50x",
+                ip["real_time_factor"] >= 50))
     for law, v in res["controller"].items():
-        lines.append(f"    {law:<22}  {v['median_us']:7.1f} {v['p99_us']:7.1f}")
+        tgt = law == "nn_anftsmc"
+        out.append((f"5 controller step {law}", f"median {v['median_us']:.1f} µs, p99 "
+                    f"{v['p99_us']:.1f} µs", "", "", "< 20 µs" if tgt else "",
+                    v["median_us"] < 20 if tgt else None))
     mc = res["mcap"]
-    lines.append(f"6 MCAP write                {mc['write_frames_per_s']:10.0f} frames/s   "
-                 f"read {mc['read_frames_per_s']:.0f} frames/s   {mc['bytes_per_frame']:.1f} B/frame")
-    if "report" in res:
-        lines.append(f"  report from a log         {res['report']['s_per_flight_minute']:10.2f} "
-                     f"s per flight-minute")
-    if "memory" in res:
-        for k, v in res["memory"].items():
-            lines.append(f"7 peak RSS {k:<18} {v:10.1f} MiB")
+    out.append(("6 MCAP write / read", f"{mc['write_frames_per_s']:.0f} / "
+                f"{mc['read_frames_per_s']:.0f} frames/s", "", "",
+                f"{mc['bytes_per_frame']:.1f} B/frame", None))
+    fp = mc["frame_path_us"]
+    out.append(("6 recorder frame path", f"{fp['after']:.2f} µs/frame", f"{fp['before']:.2f} "
+                "(old path)", f"{fp['speedup']:.1f}x", "", None))
+    if "report" in rec:
+        r = rec["report"]
+        out.append(("6 report from the MCAP of (2)", f"{r['s_per_flight_minute']:.2f} s per "
+                    "flight-minute", "", "", "", None))
+    for proc, mib in rec["peak_rss_mib"].items():
+        out.append((f"7 peak RSS {proc}", f"{mib:.1f} MiB", "", "", "", None))
+    mem = res.get("memory")
+    if mem:
+        for proc in ("vehicle", "controller", "run (flying + recording)"):
+            a, b = mem["short"]["peak_rss_mib"][proc], mem["long"]["peak_rss_mib"][proc]
+            out.append((f"7 memory flat: {proc}",
+                        f"{b:.1f} MiB ({mem['long']['sim_s']:.0f} s)",
+                        f"{a:.1f} MiB ({mem['short']['sim_s']:.0f} s)", f"{b / a:.3f}",
+                        "<= 1.10", b / a <= 1.10))
+    return out
+
+
+def table(res: dict) -> str:
+    m = res["machine"]
+    head = (f"quadftc-sitl benchmark  ({m['system']}, {m['cpus']} cpus, Python {m['python']})"
+            + ("  [--quick: figures not meaningful]" if res.get("quick") else ""))
+    r = [("figure", "value", "baseline", "ratio", "target", "met?")] + [
+        (a, b, c, d, e, "" if f is None else ("yes" if f else "NO")) for a, b, c, d, e, f in
+        rows(res)]
+    w = [max(len(str(x[i])) for x in r) for i in range(6)]
+    lines = [head, ""]
+    for i, x in enumerate(r):
+        lines.append("  ".join(str(v).ljust(w[j]) for j, v in enumerate(x)).rstrip())
+        if i == 0:
+            lines.append("  ".join("-" * n for n in w))
+    lines.append("")
+    lines.append(f"stages (wall s): " + ", ".join(f"{k} {v:.1f}" for k, v in res["stages_s"]))
     return "\n".join(lines)
 
 
@@ -191,25 +369,56 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     ap.add_argument("--quick", action="store_true", help="tiny configuration (for the tests)")
+    ap.add_argument("--flight-child", metavar="SPEC", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.flight_child:
+        print(json.dumps(flight_child(json.loads(a.flight_child))))
+        return 0
     q = a.quick
+    t_start = time.perf_counter()
     res = {"machine": machine(), "quick": q}
-    steps = []
+    stages = res["stages_s"] = []
 
-    def stage(name, fn, *args):
+    def stage(name, fn, *args, **kw):
         t0 = time.perf_counter()
         print(f"[bench] {name} ...", file=sys.stderr, flush=True)
-        res[name] = fn(*args)
-        steps.append((name, time.perf_counter() - t0))
+        res[name] = fn(*args, **kw)
+        stages.append((name, time.perf_counter() - t0))
+        return res[name]
 
-    stage("raw_udp", raw_udp_round_trip, 0.3 if q else 3.0)
-    stage("in_process", in_process, 0.5 if q else 20.0)
-    stage("controller", controller_steps, 300 if q else 20000)
-    stage("mcap", mcap_figures, 500 if q else 50000)
-    try:
-        from sitl_bench import sitl_figures  # noqa: F401  (filled in once the bridge lands)
-    except ImportError:
-        pass
+    with tempfile.TemporaryDirectory(prefix="quadftc-bench-") as tmp:
+        work = Path(tmp)
+        stage("raw_udp", raw_udp_round_trip, 0.3 if q else 2.0)
+        stage("raw_udp_spin", raw_udp_round_trip, 0.3 if q else 2.0, spin=True)
+        stage("in_process", in_process, 0.5 if q else 20.0)
+        stage("controller", controller_steps, 300 if q else 20000)
+        stage("mcap", mcap_figures, 600 if q else 50000)
+        full = SCENARIO
+        steps = 400 if q else None          # None: the whole 100 s
+        stage("lockstep_recorded", lockstep, full, work, "vehicle", steps, report=True)
+        stage("lockstep_unrecorded", lockstep, full, work, "off", steps)
+        # one thing changed back at a time, short flights, against the current code
+        ab = 400 if q else 20000
+        stage("ab_reference", lockstep, full, work, "vehicle", ab)
+        stage("ab_pymavlink", lockstep, full, work, "vehicle", ab, codec="pymavlink")
+        stage("ab_full", lockstep, full, work, "full", ab)
+        stage("ab_nospin", lockstep, full, work, "vehicle", ab, spin_us=0.0)
+        # memory: a 1-minute flight and a long one, recording on
+        short_s = 1.0 if q else 60.0
+        rtf = res["lockstep_recorded"]["real_time_factor"]
+        left = BUDGET_S - (time.perf_counter() - t_start) - short_s / max(rtf, 0.1) - 8.0
+        long_s = 2.0 if q else max(2 * short_s, min(600.0, round(left * rtf * 0.85 / 10) * 10))
+        t0 = time.perf_counter()
+        print(f"[bench] memory: {short_s:g} s vs {long_s:g} s of flight ...", file=sys.stderr,
+              flush=True)
+        long_path = scenario_copy(max(long_s, 60.0), work)   # the faults (22, 52 s) fit
+        res["memory"] = {"short": lockstep(long_path, work, "vehicle", int(short_s * 1000)),
+                         "long": lockstep(long_path, work, "vehicle", int(long_s * 1000))}
+        res["memory"]["short"]["sim_s"] = short_s
+        res["memory"]["long"]["sim_s"] = long_s
+        stages.append(("memory", time.perf_counter() - t0))
+    res["total_s"] = time.perf_counter() - t_start
+    stages.append(("total", res["total_s"]))
     print(table(res))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2))

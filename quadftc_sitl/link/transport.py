@@ -98,7 +98,8 @@ class Tap:
 
     def close(self, stats: dict | None = None) -> None:
         if stats is not None:
-            stats = {**stats, "frames_recorded": self.sock is not None and self.frames}
+            stats = {**stats, "frames_recorded": self.sock is not None and self.frames,
+                     "max_rss_kib": _max_rss_kib()}   # the process's peak, just before exit
             self.record(K_STATS, 0, json.dumps(stats).encode())
         self.flush()
         if self.sock is not None:
@@ -108,6 +109,14 @@ class Tap:
             except OSError:
                 pass
             self.sock = None
+
+
+def _max_rss_kib() -> int:
+    try:
+        import resource
+        return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)   # KiB on Linux
+    except Exception:
+        return 0
 
 
 def tap_from_fd(fd: int | None, frames: bool = True) -> Tap:

@@ -1,0 +1,47 @@
+"""tools/bench.py --quick produces every figure (not how fast: that is the benchmark's job)."""
+import json
+import subprocess
+import sys
+
+
+def test_bench_quick_produces_every_figure(root, tmp_path):
+    out = tmp_path / "bench.json"
+    p = subprocess.run([sys.executable, str(root / "tools" / "bench.py"), "--quick", "--json",
+                        str(out)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-3000:]
+    res = json.loads(out.read_text())
+    # 1 raw UDP round trip, blocking and spinning
+    for k in ("raw_udp", "raw_udp_spin"):
+        assert res[k]["round_trips_per_s"] > 0 and res[k]["us_per_round_trip"] > 0
+    # 2, 3 lockstep with and without recording, and the one-change-back flights
+    for k in ("lockstep_recorded", "lockstep_unrecorded", "ab_reference", "ab_pymavlink",
+              "ab_full", "ab_nospin"):
+        x = res[k]
+        assert x["steps_per_s"] > 0 and x["real_time_factor"] > 0 and not x["errors"], k
+        assert x["resends"] is not None
+    assert res["lockstep_unrecorded"]["record"] == "off"
+    assert res["ab_pymavlink"]["codec"] == "pymavlink"
+    # 4 in-process, 5 every law
+    assert res["in_process"]["steps_per_s"] > 0
+    assert set(res["controller"]) == {"nn_anftsmc", "anftsmc", "asmc", "smc"}
+    for v in res["controller"].values():
+        assert 0 < v["median_us"] <= v["p99_us"]
+    # 6 MCAP throughput, old vs new frame path, report from the recorded flight
+    mc = res["mcap"]
+    assert mc["write_frames_per_s"] > 0 and mc["read_frames_per_s"] > 0
+    assert mc["frame_path_us"]["before"] > 0 and mc["frame_path_us"]["after"] > 0
+    assert res["lockstep_recorded"]["report"]["s_per_flight_minute"] > 0
+    # 7 peak RSS of every process, memory flatness short vs long
+    rss = res["lockstep_recorded"]["peak_rss_mib"]
+    assert {"vehicle", "controller", "run (flying + recording)"} <= set(rss)
+    assert any(k.startswith("run (") and k != "run (flying + recording)" for k in rss)
+    assert all(v > 0 for v in rss.values())
+    for k in ("short", "long"):
+        assert all(v > 0 for v in res["memory"][k]["peak_rss_mib"].values())
+    # the table has every row and the verdict column
+    for label in ("1 raw UDP round trip, spinning", "2 lockstep SITL + MCAP",
+                  "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
+                  "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
+                  "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
+                  "met?"):
+        assert label in p.stdout, label
