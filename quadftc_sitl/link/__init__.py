@@ -56,7 +56,10 @@ HIL_STATE_QUATERNION     vehicle          controller       every step (lockstep:
 HIL_ACTUATOR_CONTROLS    controller       vehicle          one per state           controls[0..3] in [0, 1], time_usec echoes
                                                                                    the state, flags = LOCKSTEP, mode = SAFETY_ARMED
                                                                                    | CUSTOM_MODE_ENABLED
-HEARTBEAT                controller       vehicle          1 Hz wall               liveness (QUADROTOR, GENERIC)
+HEARTBEAT                controller       vehicle          5 Hz wall               liveness (QUADROTOR, GENERIC)
+HEARTBEAT                vehicle          controller       5 Hz wall               liveness, paused or not
+NAMED_VALUE_INT c_*      controller       vehicle (-> GCS) 1 Hz wall               the controller's drop counters, c_denied,
+                                                                                   c_stale (older states ignored)
 PARAM_REQUEST_LIST/      vehicle          controller       on connect / relayed    the controller's gains
  PARAM_SET
 PARAM_VALUE              controller       vehicle          on request              gain values (relayed on to the GCS)
@@ -67,7 +70,8 @@ SET_ATTITUDE_TARGET      GCS              vehicle -> ctl   on demand            
                                                                                    inf, tilt > 1 rad refused with STATUSTEXT
 HEARTBEAT                vehicle          GCS, cmd         1 Hz wall               QUADROTOR, GENERIC, base_mode SAFETY_ARMED |
                                                                                    CUSTOM_MODE_ENABLED, custom_mode 0 flying /
-                                                                                   1 paused, system_status ACTIVE
+                                                                                   1 paused, system_status ACTIVE (CRITICAL /
+                                                                                   EMERGENCY: controller lost, see Failsafe)
 SYS_STATUS               vehicle          GCS              1 Hz wall               sensors; MOTOR_OUTPUTS unhealthy while a motor
                                                                                    is faulty; errors_count1 late answers (real
                                                                                    time), 2 refused commands, 3 lockstep re-sends,
@@ -77,7 +81,10 @@ ATTITUDE,                vehicle          GCS              25 Hz wall           
 LOCAL_POSITION_NED       vehicle          GCS              10 Hz wall              truth position/velocity, NED
 GLOBAL_POSITION_INT      vehicle          GCS              5 Hz wall               for the map (home: PX4 SITL's, Zurich)
 SERVO_OUTPUT_RAW         vehicle          GCS              10 Hz wall              motor commands as PWM 1000-2000
-NAMED_VALUE_INT/FLOAT    vehicle          GCS              1 Hz wall               late, refused, resends, stale, step; rtf
+NAMED_VALUE_INT/FLOAT    vehicle          GCS              1 Hz wall               late, refused, resends, stale, step; rtf;
+                                                                                   rx_junk rx_crc rx_unknown rx_foreign
+                                                                                   rx_nosig rx_badsig rx_replay (datagrams
+                                                                                   dropped, all links), denied (refusals)
 NAMED_VALUE_INT "paused" vehicle          GCS, cmd         on pause, then 1 Hz     value = step index paused at (scripts wait
                                                                                    for it), with a STATUSTEXT
 AUTOPILOT_VERSION        vehicle          GCS              on REQUEST_MESSAGE(148) capabilities MAVLINK2 | PARAM_FLOAT |
@@ -149,4 +156,49 @@ torque, thrust, motors, and the law's internals s, eta_hat, h_hat, w_norm, k_hat
 ``/vehicle/faults`` (t_s, step, loss[4] at start and on every change). log_time = simulated
 time in ns. Metadata ``quadftc.run`` (settings) and ``quadftc.link.stats`` (each process's
 frame counts and counters); attachments: the scenario and vehicle TOML files.
+
+Bad input, peers, counters (``guard.py``)
+========================================
+Every datagram is parsed on its own; one that yields no accepted message is dropped and counted
+once by reason (junk, crc, unknown, foreign, unsigned, badsig, replay): NAMED_VALUE_INT rx_*
+above, SYS_STATUS ``errors_comm`` (their sum), ``quadftc.link.stats`` (per link). Valid frames
+with unusable content are refused where the protocol has a refusal (COMMAND_ACK DENIED /
+UNSUPPORTED + STATUSTEXT, PARAM_VALUE with the old value + STATUSTEXT, STATUSTEXT for
+setpoints), counted as ``denied``. Peers: a ``udpout`` link talks to its one address only; the
+vehicle's sim port keeps the first controller that sent a valid (with a key: signed) frame and
+lets another address take over only after ``--ctl-timeout-ms`` of silence; the command port
+(``udpin``) keeps up to 16 ground stations: answers go to the requester, notices and the
+stream to all. The controller ignores a state older than the last one it answered (a late
+duplicate: stepping the law on it would break lockstep) unless it is a new flight (the vehicle
+was silent for ``--vehicle-timeout-ms`` before it, time went back by more than 1 s, or five
+older states came in a row): then it resets the law.
+
+Failsafe (controller or vehicle lost)
+=====================================
+No frame from the controller for ``--ctl-timeout-ms`` (500 ms wall): STATUSTEXT CRITICAL
+"Controller lost", HEARTBEAT system_status MAV_STATE_CRITICAL (lockstep) or
+MAV_STATE_EMERGENCY (real time), at once. Lockstep: the simulation holds at the current step
+and keeps re-sending its state (nothing is integrated without an answer). Real time: the last
+command is held for those 500 ms (as for any late answer), then every motor gets the hover
+command (m g / 4 K_th: hover thrust, zero commanded torque) - with a faulty motor or a
+disturbance the vehicle will tilt and drift: it is a simulator failsafe, not a recovery. A
+controller (the same or a new process, any port) that talks again: STATUSTEXT "Controller
+reconnected", ACTIVE, the vehicle re-reads its gains; a new process starts its law afresh, so
+a lockstep flight with a restart differs from one without. The controller, when the vehicle
+goes silent, only waits (it answers states, it never commands on its own; heartbeats go on at
+5 Hz so a vehicle restarted on the same port finds it).
+
+Signing (``signing.py``) and impairment (``impair.py``)
+=====================================================
+With a key (``--signing-key-file PATH`` or ``$QUADFTC_SIGNING_KEY``: 64 hex digits or a
+passphrase, whose SHA-256 is the key) every frame a process sends is signed (link id = the
+link number above, timestamp from the wall clock). The sim link accepts signed frames only;
+the ground-station links accept COMMAND_LONG/INT (except REQUEST_MESSAGE and
+REQUEST_AUTOPILOT_CAPABILITIES), PARAM_SET, PARAM_EXT_SET, SET_ATTITUDE_TARGET and SETUP_SIGNING
+(never executed) only signed; HEARTBEAT, parameter reads and requests may come unsigned, and
+the telemetry, signed, is readable without the key. A signed frame with a bad signature or an
+old timestamp (per sysid, compid, link id; a new stream at most one minute behind) is dropped.
+``--impair loss=,dup=,reorder=,delay_ms=,jitter_ms=,seed=`` impairs a process's sends on the
+sim link (``quadftc run --impair`` both, ``--impair-side``); dropped datagrams are not recorded
+as sent, duplicates twice, delayed ones at hand-off.
 """
