@@ -14,13 +14,16 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     for k in ("raw_udp", "raw_udp_spin"):
         assert res[k]["round_trips_per_s"] > 0 and res[k]["us_per_round_trip"] > 0
     # 2, 3 lockstep with and without recording, and the one-change-back flights
-    for k in ("lockstep_recorded", "lockstep_unrecorded", "ab_reference", "ab_pymavlink",
-              "ab_full", "ab_nospin"):
-        x = res[k]
-        assert x["steps_per_s"] > 0 and x["real_time_factor"] > 0 and not x["errors"], k
+    flights = [res["lockstep_recorded"], res["lockstep_unrecorded"]]
+    for k in ("ab_pymavlink", "ab_full", "ab_nospin"):
+        flights += [res[k]["before"], res[k]["now"]]
+    for x in flights:
+        assert x["steps_per_s"] > 0 and x["real_time_factor"] > 0 and not x["errors"], x
         assert x["resends"] is not None
     assert res["lockstep_unrecorded"]["record"] == "off"
-    assert res["ab_pymavlink"]["codec"] == "pymavlink"
+    assert res["ab_pymavlink"]["before"]["codec"] == "pymavlink"
+    assert res["ab_full"]["before"]["record"] == "full"
+    assert res["ab_nospin"]["before"]["spin_us"] == 0
     # 4 in-process, 5 every law
     assert res["in_process"]["steps_per_s"] > 0
     assert set(res["controller"]) == {"nn_anftsmc", "anftsmc", "asmc", "smc"}

@@ -53,7 +53,7 @@ from quadftc_sitl.scenario import load_scenario  # noqa: E402
 SCENARIO = ROOT / "scenarios" / "scenario2.toml"
 LAW = "nn_anftsmc"
 PAYLOAD = bytes(60)
-BUDGET_S = 170.0          # the whole run stays under three minutes
+BUDGET_S = 165.0          # the whole run stays under three minutes
 
 _ECHO = r"""
 import select, socket, sys
@@ -309,7 +309,7 @@ def rows(res: dict) -> list[tuple]:
                        ("ab_full", "  A/B: --record full (before)"),
                        ("ab_nospin", "  A/B: --spin-us 0")):
         if key in res:
-            a, b = res[key], res["ab_reference"]
+            a, b = res[key]["before"], res[key]["now"]
             out.append((label, f"{a['steps_per_s']:.0f} steps/s",
                         f"{b['steps_per_s']:.0f} (now, same length)",
                         f"{b['steps_per_s'] / a['steps_per_s']:.2f}x faster now", "", None))
@@ -397,17 +397,22 @@ def main(argv=None) -> int:
         steps = 400 if q else None          # None: the whole 100 s
         stage("lockstep_recorded", lockstep, full, work, "vehicle", steps, report=True)
         stage("lockstep_unrecorded", lockstep, full, work, "off", steps)
-        # one thing changed back at a time, short flights, against the current code
-        ab = 400 if q else 20000
-        stage("ab_reference", lockstep, full, work, "vehicle", ab)
-        stage("ab_pymavlink", lockstep, full, work, "vehicle", ab, codec="pymavlink")
-        stage("ab_full", lockstep, full, work, "full", ab)
-        stage("ab_nospin", lockstep, full, work, "vehicle", ab, spin_us=0.0)
+        # one thing changed back at a time, short flights, each right after a reference flight
+        # of the current code (the pair sees the same machine)
+        ab = 400 if q else 10000
+        for key, kw in (("pymavlink", dict(codec="pymavlink")), ("full", dict(record="full")),
+                        ("nospin", dict(spin_us=0.0))):
+            t0 = time.perf_counter()
+            print(f"[bench] A/B {key} ...", file=sys.stderr, flush=True)
+            ref = lockstep(full, work, "vehicle", ab)
+            var = lockstep(full, work, kw.pop("record", "vehicle"), ab, **kw)
+            res[f"ab_{key}"] = {"before": var, "now": ref}
+            stages.append((f"ab_{key}", time.perf_counter() - t0))
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0
         rtf = res["lockstep_recorded"]["real_time_factor"]
-        left = BUDGET_S - (time.perf_counter() - t_start) - short_s / max(rtf, 0.1) - 8.0
-        long_s = 2.0 if q else max(2 * short_s, min(600.0, round(left * rtf * 0.85 / 10) * 10))
+        left = BUDGET_S - (time.perf_counter() - t_start) - short_s / max(rtf, 0.1) - 10.0
+        long_s = 2.0 if q else max(2 * short_s, min(600.0, round(left * rtf * 0.7 / 10) * 10))
         t0 = time.perf_counter()
         print(f"[bench] memory: {short_s:g} s vs {long_s:g} s of flight ...", file=sys.stderr,
               flush=True)

@@ -110,7 +110,8 @@ class Collector(threading.Thread):
                             if link == 0 and sim_ns > sink.sim_ns:
                                 sink.sim_ns = sim_ns
                         elif kind == K_ROW:
-                            rec.json(INTERNALS_TOPIC, self._row(payload), sim_ns, wall_ns)
+                            rec.json_row(INTERNALS_TOPIC, self.template,
+                                         self.row.unpack(payload), sim_ns, wall_ns)
                         elif kind == K_JSON:
                             topic, _, js = payload.partition(b"\n")
                             rec.json(topic.decode(), json.loads(js), sim_ns, wall_ns)
@@ -132,18 +133,10 @@ class Collector(threading.Thread):
         fields = [(name, int(n)) for name, n in s["fields"]]
         self.schema = fields
         self.row = struct.Struct("<%dd" % sum(n for _, n in fields))
-        self.slices = []
-        i = 0
-        for name, n in fields:
-            self.slices.append((name, i, n))
-            i += n
-
-    def _row(self, payload: bytes) -> dict:
-        v = self.row.unpack(payload)
-        out = {}
-        for name, i, n in self.slices:
-            out[name] = v[i] if name in ("t_s", "thrust") else list(v[i:i + n])
-        return out
+        from ..recording.recorder import JsonRow
+        # t_s and thrust are scalars, the rest lists (of 1 too); the JSON made with a template
+        self.template = JsonRow([(name, None if name in ("t_s", "thrust") else n)
+                                 for name, n in fields])
 
 
 def git_revision() -> str:

@@ -74,7 +74,7 @@ from .fastdecode import fast_decoder
 from .mcapwriter import FastWriter
 from .schemas import message_schema_bytes, message_to_json, schema_name
 
-__all__ = ["FlightRecorder", "RAW_ENCODING", "raw_topic", "message_topic"]
+__all__ = ["FlightRecorder", "JsonRow", "RAW_ENCODING", "raw_topic", "message_topic"]
 
 log = logging.getLogger(__name__)
 
@@ -366,12 +366,16 @@ class FlightRecorder:
         schemaless JSON.  NaN/inf become null."""
         if not self._usable():
             return
-        if wall_time_ns is None:
-            wall_time_ns = time.time_ns()
         try:
             payload = _DUMPS(obj).encode()
         except (ValueError, TypeError):
             payload = _DUMPS(_json_safe(obj)).encode()
+        self._json_payload_unlocked(topic, payload, log_time_ns, wall_time_ns, schema)
+
+    def _json_payload_unlocked(self, topic: str, payload: bytes, log_time_ns: int,
+                               wall_time_ns: int | None, schema: dict | None) -> None:
+        if wall_time_ns is None:
+            wall_time_ns = time.time_ns()
         try:
             cid = self._json_channels.get(topic)
             if cid is None:
@@ -513,6 +517,17 @@ class FlightRecorder:
         with self._lock:
             self._json_unlocked(topic, obj, log_time_ns, wall_time_ns, schema)
 
+    def json_row(self, topic: str, template: "JsonRow", values: tuple, log_time_ns: int,
+                 wall_time_ns: int | None = None) -> None:
+        """``json(topic, template.as_dict(values), ...)``, the same bytes, formatted with the
+        template (no dict, no encoder walk); rows with a NaN/inf take the ``json`` path."""
+        payload = template.encode(values)
+        with self._lock:
+            if payload is None:
+                self._json_unlocked(topic, template.as_dict(values), log_time_ns, wall_time_ns)
+            elif self._ok:
+                self._json_payload_unlocked(topic, payload, log_time_ns, wall_time_ns, None)
+
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """MCAP Metadata record (e.g. scenario name, git revision, seeds)."""
         with self._lock:
@@ -532,6 +547,44 @@ class FlightRecorder:
         """Write the summary/index and close the file.  Idempotent."""
         with self._lock:
             self._close_unlocked()
+
+
+class JsonRow:
+    """JSON of a row of floats with a fixed layout, e.g. the controller's per-step internals.
+
+    ``layout``: [(key, n)], n = None for a scalar, else a list of n values; ``values``: the
+    flat tuple of floats.  :meth:`encode` fills a ``%``-template made once
+    (``{"t_s":%r,"attitude":[%r,%r,%r],...}``): ``json`` writes a float as ``float.__repr__``,
+    so the bytes are those of ``FlightRecorder.json(topic, as_dict(values))``, in about half
+    the time.  JSON has no NaN/inf: a row holding one gives None (the caller takes the slow
+    path, which writes null as ``json()`` does).
+    """
+
+    def __init__(self, layout: list[tuple[str, int | None]]) -> None:
+        self.layout = [(str(k), None if n is None else int(n)) for k, n in layout]
+        parts = []
+        for key, n in self.layout:
+            item = "%r" if n is None else "[" + ",".join(["%r"] * n) + "]"
+            parts.append(json.dumps(key) + ":" + item)
+        self.template = "{" + ",".join(parts) + "}"
+        self.size = sum(1 if n is None else n for _, n in self.layout)
+
+    def encode(self, values: tuple) -> bytes | None:
+        s = sum(values)
+        if s - s:   # NaN: a NaN or an inf among the values (or an overflow: slow path, same result)
+            return None
+        return (self.template % values).encode()
+
+    def as_dict(self, values: tuple) -> dict:
+        out, i = {}, 0
+        for key, n in self.layout:
+            if n is None:
+                out[key] = values[i]
+                i += 1
+            else:
+                out[key] = list(values[i:i + n])
+                i += n
+        return out
 
 
 def _close_chunk_and_flush(writer: Writer) -> None:
