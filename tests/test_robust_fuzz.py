@@ -112,6 +112,28 @@ def invalid_datagram(rng):
     return bytes(b), "v1badcrc"
 
 
+class HeldFlight(Flight):
+    """The flight waits at its fault step (t = 1.5 s, paused) until the fuzzer is done and the
+    processes have read everything, so what is counted does not depend on the machine's speed
+    (the fuzz runs from t = 50 ms while flying, and on while paused there)."""
+
+    fuzzer = None
+
+    def _drive(self, d):
+        inject = d.inject
+
+        def held_inject(ev):
+            end = time.monotonic() + 60
+            while not self.fuzzer.done.is_set() and time.monotonic() < end:
+                d.pump(0.05)
+            t = time.monotonic() + 0.5          # the processes drain their sockets
+            while time.monotonic() < t:
+                d.pump(0.05)
+            return inject(ev)
+        d.inject = held_inject
+        return super()._drive(d)
+
+
 class Fuzzer(threading.Thread):
     def __init__(self, flight, gcs_sock, seed=20260):
         super().__init__(daemon=True)
@@ -121,6 +143,7 @@ class Fuzzer(threading.Thread):
         self.replies: list = []
         self.sim_ns_at = []
         self.error = None
+        self.done = threading.Event()
 
     def _send(self, sock, addr, target, data, kind):
         try:
@@ -135,6 +158,8 @@ class Fuzzer(threading.Thread):
             self._run()
         except Exception as e:   # pragma: no cover - reported by the test
             self.error = e
+        finally:
+            self.done.set()
 
     def _run(self):
         f = self.flight
@@ -174,7 +199,6 @@ class Fuzzer(threading.Thread):
             if i % 4 == 3:
                 time.sleep(0.001)   # paced: the vehicle reads 64 datagrams per link per 5 ms
         self.sim_ns_at.append(f.sink.sim_ns)
-        time.sleep(0.3)
 
     def _collect(self, sock):
         rx = M.MAVLink(None)
@@ -202,9 +226,10 @@ def fuzzed(tmp_path_factory):
     gcs.bind(("127.0.0.1", 0))
     gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     sc = load_scenario(path)
-    f = Flight(path, sc, LAW, "tuned", d / "fuzz" / sc.name, gcs=f"udpout:127.0.0.1:"
+    f = HeldFlight(path, sc, LAW, "tuned", d / "fuzz" / sc.name, gcs=f"udpout:127.0.0.1:"
                f"{gcs.getsockname()[1]}", quiet=True, progress=False)
     fz = Fuzzer(f, gcs)
+    f.fuzzer = fz
     fz.start()
     t0 = time.monotonic()
     mcap = f.fly()
@@ -233,7 +258,7 @@ def test_fuzz_ran_during_the_flight(fuzzed):
     total = sum(sum(t.values()) for t in fz.sent.values())
     assert total >= 4 * PER_TARGET
     start, end = fz.sim_ns_at
-    assert 0 < start and end < 2_700_000_000   # started and finished while flying
+    assert 0 < start < 1_000_000_000 and end <= 1_500_000_000   # while flying (and held)
     print(f"fuzz: {total} datagrams in a {fuzzed['wall']:.1f} s flight, "
           f"sim {start * 1e-9:.2f}..{end * 1e-9:.2f} s; {fz.sent}")
 
