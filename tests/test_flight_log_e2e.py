@@ -84,8 +84,10 @@ def test_sigkilled_run_is_recovered(tmp_path):
     counts = res.channel_counts
     steps = counts.get("/controller/internals", 0)
     assert steps >= 1000, counts          # seconds of simulated flight survived
-    assert counts.get("/sim/tx/HIL_STATE_QUATERNION", 0) >= steps
-    assert counts.get("/sim/rx/HIL_ACTUATOR_CONTROLS", 0) >= steps - 5
+    # the vehicle's frames and the controller's rows come in two streams, each flushed on its
+    # own (64 KiB or 20 ms), so at the kill either may be up to a few hundred steps ahead
+    assert abs(counts.get("/sim/tx/HIL_STATE_QUATERNION", 0) - steps) <= 500, counts
+    assert abs(counts.get("/sim/rx/HIL_ACTUATOR_CONTROLS", 0) - steps) <= 500, counts
     # the children did not outlive the killed run (parent-death handling)
     time.sleep(1.0)
     ps = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True)

@@ -24,7 +24,8 @@ from ..core.sim import build_controller, controller_step, wrap_err
 from ..core.wire import HilState, decode_motors, euler_to_quaternion, quaternion_to_euler, \
     state_is_finite
 from ..scenario import load_scenario, resolve_scenario
-from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
+from ..recording.jsonrow import internals_row
+from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
 from . import guard as link_guard
 from . import signing
@@ -83,6 +84,7 @@ class ControllerNode:
         self.name_list = list(self.names)
         self.schema = row_schema(self.law)
         self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
+        self.row_json = internals_row(self.schema)
         self.internal_keys = [k for k, _ in self.schema[7:]]
         self.target_every = max(1, int(round(1.0 / (ATTITUDE_TARGET_HZ * scenario.dt_s))))
         self.cache_time: int | None = None
@@ -146,7 +148,13 @@ class ControllerNode:
                     *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
             for vv in self.law.internals().values():
                 vals.extend(vv)
-            self.tap.record(K_ROW, ns, self.row.pack(*vals))
+            # formatted here, after the answer went out (the vehicle is integrating meanwhile),
+            # so the recorder only writes it; a row with a NaN/inf goes binary (json's rules)
+            js = self.row_json.encode(tuple(vals))
+            if js is not None:
+                self.tap.record(K_ROWJSON, ns, js)
+            else:
+                self.tap.record(K_ROW, ns, self.row.pack(*vals))
         if self.steps % self.target_every == 1 or self.target_every == 1:
             self.send_attitude_target(obs.t_s, st)
 

@@ -27,8 +27,8 @@ from ..core.faults import FaultEvent
 from ..scenario import load_scenario, resolve_scenario
 from .driver import DriverError, GroundScript, RESULT_NAMES
 from .options import LinkOptions, OptionError, add_run_link_args, child_args
-from .transport import (DIRS, K_FRAME, K_HELLO, K_JSON, K_ROW, K_ROWSCHEMA, K_STATS, LINKS,
-                        REC_HEADER, Tap)
+from .transport import (DIRS, K_FRAME, K_HELLO, K_JSON, K_ROW, K_ROWJSON, K_ROWSCHEMA, K_STATS,
+                        LINKS, REC_HEADER, Tap)
 
 ALL_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
 # What goes into the MCAP (every frame is counted either way; the counts are in the
@@ -109,6 +109,8 @@ class Collector(threading.Thread):
                             self.frames += 1
                             if link == 0 and sim_ns > sink.sim_ns:
                                 sink.sim_ns = sim_ns
+                        elif kind == K_ROWJSON:   # formatted by the controller
+                            rec.json_bytes(INTERNALS_TOPIC, payload, sim_ns, wall_ns)
                         elif kind == K_ROW:
                             rec.json_row(INTERNALS_TOPIC, self.template,
                                          self.row.unpack(payload), sim_ns, wall_ns)
@@ -133,10 +135,8 @@ class Collector(threading.Thread):
         fields = [(name, int(n)) for name, n in s["fields"]]
         self.schema = fields
         self.row = struct.Struct("<%dd" % sum(n for _, n in fields))
-        from ..recording.recorder import JsonRow
-        # t_s and thrust are scalars, the rest lists (of 1 too); the JSON made with a template
-        self.template = JsonRow([(name, None if name in ("t_s", "thrust") else n)
-                                 for name, n in fields])
+        from ..recording.jsonrow import internals_row
+        self.template = internals_row(fields)
 
 
 def git_revision() -> str:

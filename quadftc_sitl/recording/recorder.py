@@ -71,6 +71,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from pymavlink.dialects.v20 import common as mavlink_dialect
 
 from .fastdecode import fast_decoder
+from .jsonrow import JsonRow
 from .mcapwriter import FastWriter
 from .schemas import message_schema_bytes, message_to_json, schema_name
 
@@ -528,6 +529,14 @@ class FlightRecorder:
             elif self._ok:
                 self._json_payload_unlocked(topic, payload, log_time_ns, wall_time_ns, None)
 
+    def json_bytes(self, topic: str, payload: bytes, log_time_ns: int,
+                   wall_time_ns: int | None = None) -> None:
+        """Record JSON already encoded by the caller (e.g. ``JsonRow.encode`` in the controller
+        process): valid JSON, no NaN/inf (``json()``'s rules), written as given."""
+        with self._lock:
+            if self._ok:
+                self._json_payload_unlocked(topic, payload, log_time_ns, wall_time_ns, None)
+
     def add_metadata(self, name: str, values: dict[str, str]) -> None:
         """MCAP Metadata record (e.g. scenario name, git revision, seeds)."""
         with self._lock:
@@ -547,44 +556,6 @@ class FlightRecorder:
         """Write the summary/index and close the file.  Idempotent."""
         with self._lock:
             self._close_unlocked()
-
-
-class JsonRow:
-    """JSON of a row of floats with a fixed layout, e.g. the controller's per-step internals.
-
-    ``layout``: [(key, n)], n = None for a scalar, else a list of n values; ``values``: the
-    flat tuple of floats.  :meth:`encode` fills a ``%``-template made once
-    (``{"t_s":%r,"attitude":[%r,%r,%r],...}``): ``json`` writes a float as ``float.__repr__``,
-    so the bytes are those of ``FlightRecorder.json(topic, as_dict(values))``, in about half
-    the time.  JSON has no NaN/inf: a row holding one gives None (the caller takes the slow
-    path, which writes null as ``json()`` does).
-    """
-
-    def __init__(self, layout: list[tuple[str, int | None]]) -> None:
-        self.layout = [(str(k), None if n is None else int(n)) for k, n in layout]
-        parts = []
-        for key, n in self.layout:
-            item = "%r" if n is None else "[" + ",".join(["%r"] * n) + "]"
-            parts.append(json.dumps(key) + ":" + item)
-        self.template = "{" + ",".join(parts) + "}"
-        self.size = sum(1 if n is None else n for _, n in self.layout)
-
-    def encode(self, values: tuple) -> bytes | None:
-        s = sum(values)
-        if s - s:   # NaN: a NaN or an inf among the values (or an overflow: slow path, same result)
-            return None
-        return (self.template % values).encode()
-
-    def as_dict(self, values: tuple) -> dict:
-        out, i = {}, 0
-        for key, n in self.layout:
-            if n is None:
-                out[key] = values[i]
-                i += 1
-            else:
-                out[key] = list(values[i:i + n])
-                i += n
-        return out
 
 
 def _close_chunk_and_flush(writer: Writer) -> None:
