@@ -1,6 +1,6 @@
-"""Real-time mode keeps pace: 3 s of wall time at speed 2 (6 s of simulated time).
+"""Real-time mode keeps pace within 5 % over 10 s (10 s of simulated time at speed 1).
 
-The brief asks for 10 s; 3 s keeps the test suite short. The pace is measured on the vehicle's
+The pace is measured on the vehicle's
 own frames in the MCAP (log_time = sim time, publish_time = wall time of sending), first to last
 HIL_STATE_QUATERNION, so process start-up is not counted."""
 import json
@@ -11,7 +11,7 @@ from quadftc_sitl.recording.logtools import iter_frames
 
 SCENARIO = """
 name = "rt"
-duration_s = 6.0
+duration_s = 10.0
 dt_s = 0.001
 vehicle = "{vehicle}"
 [reference]
@@ -24,7 +24,7 @@ def test_realtime_keeps_pace(tmp_path):
     from quadftc_sitl.core.vehicle import DEFAULT_VEHICLE
     path = tmp_path / "rt.toml"
     path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix()))
-    speed = 2.0
+    speed = 1.0
     r = run_flights(str(path), ["smc"], out=str(tmp_path), realtime=True, speed=speed,
                     gcs="none", quiet=True, progress=False, report=False)
     mcap = r["results"]["smc"]["mcap"]
@@ -37,11 +37,11 @@ def test_realtime_keeps_pace(tmp_path):
         last = (log_t, pub_t)
     sim_s = (last[0] - first[0]) * 1e-9
     wall_s = (last[1] - first[1]) * 1e-9
-    assert sim_s > 5.9
+    assert sim_s > 9.9
     assert abs(sim_s / wall_s / speed - 1) < 0.05, (sim_s, wall_s)
     stats = {k: json.loads(v) for k, v in metadata(mcap)["quadftc.link.stats"].items()}
     v = stats["vehicle"]
-    assert v["steps"] == 6000
+    assert v["steps"] == 10000
     # late answers are counted and published (how many depends on the machine's load)
     assert 0 <= v["late"] <= v["steps"]
     assert metadata(mcap)["quadftc.run"]["mode"] == "realtime"
