@@ -25,7 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..core.faults import FaultValueError, check_fault
 from ..core.sim import build_plant, vehicle_observation, vehicle_step
-from ..core.wire import euler_to_quaternion
+from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, euler_to_quaternion
 from ..scenario import load_scenario, resolve_scenario
 from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
@@ -351,6 +351,7 @@ class VehicleNode:
                     self.sim_ns)
             return
         self._deferred = []
+        faults_before = self.plant.faults.snapshot()
         try:
             result, text = self.run_command(cmd, params, ep)
         except Exception as e:   # never crash on a command
@@ -367,6 +368,11 @@ class VehicleNode:
             self.statustext(sev, text, [ep])
         for sev, txt, eps in deferred:
             self.statustext(sev, txt, eps)
+        # A fault set by command changes SIM_MOTn_LOSS: announce it (as PX4 and ArduPilot
+        # announce a changed parameter), or a ground station's parameter list goes stale.
+        for i, (a, b) in enumerate(zip(faults_before, self.plant.faults.snapshot())):
+            if a != b:
+                self.send_param(SIM_INDEX[f"SIM_MOT{i + 1}_LOSS"], self.gcs)
         if result == M.MAV_RESULT_ACCEPTED:
             self._after_ack(cmd, params, ep)
 
@@ -408,6 +414,8 @@ class VehicleNode:
             return A, ""
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return A, ""
+        if cmd == M.MAV_CMD_GET_HOME_POSITION:   # MAVProxy asks every 2 s until it has one
+            return A, ""
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid, us = p[0], p[1]
             if mid not in self.intervals or not math.isfinite(us):
@@ -423,13 +431,16 @@ class VehicleNode:
         return U, f"command {cmd} unsupported"
 
     def _requestable(self) -> set:
-        return {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, *self.intervals}
+        return {M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, M.MAVLINK_MSG_ID_HOME_POSITION,
+                *self.intervals}
 
     def _after_ack(self, cmd, p, ep) -> None:
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
             self.send_message(int(p[0]), [ep])
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self.send_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, [ep])
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            self.send_message(M.MAVLINK_MSG_ID_HOME_POSITION, [ep])
 
     def resume(self) -> None:
         k = self.plant.step_index
@@ -545,6 +556,11 @@ class VehicleNode:
             sw = (major << 24) | (minor << 16) | (patch << 8) | 0xFF   # FIRMWARE_VERSION_TYPE_OFFICIAL
             return M.MAVLink_autopilot_version_message(
                 CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x51FDC0DE, [0] * 18)
+        if mid == M.MAVLINK_MSG_ID_HOME_POSITION:   # home = the local origin (core.wire)
+            return M.MAVLink_home_position_message(
+                int(round(HOME_LAT_DEG * 1e7)), int(round(HOME_LON_DEG * 1e7)),
+                int(round(HOME_ALT_M * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                0.0, 0.0, 0.0, self.plant.time_usec)
         return None
 
     def telemetry(self, now: float) -> None:

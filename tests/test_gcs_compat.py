@@ -1,0 +1,127 @@
+"""What a real ground station (MAVProxy 1.8) needs beyond the README's examples, checked with a
+pymavlink client against a real vehicle process on 127.0.0.1.
+
+* A fault set by MAV_CMD_INJECT_FAILURE (from the GCS or from a script on the command port)
+  is announced as PARAM_VALUE SIM_MOTn_LOSS on every ground-station link, after the
+  COMMAND_ACK, so a GCS's cached parameter list (MAVProxy's ``param show SIM_*``) stays true.
+* MAV_CMD_GET_HOME_POSITION (410), which MAVProxy sends every 2 s until it has a home, is
+  answered with HOME_POSITION (home = the local origin, PX4 SITL's Zurich) instead of
+  UNSUPPORTED + a STATUSTEXT every 2 s; REQUEST_MESSAGE(HOME_POSITION) too.
+"""
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from quadftc_sitl.core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
+
+M = mavutil.mavlink
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture(scope="module")
+def links():
+    port = _free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                     source_component=190)
+    v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",
+                          "udpin:127.0.0.1:0", "--gcs", f"udpout:127.0.0.1:{port}", "--cmd",
+                          "udpin:127.0.0.1:0", "--realtime", "--quiet"],
+                         stdout=subprocess.PIPE, text=True)
+    cmd = None
+    try:
+        urls = dict(kv.split("=", 1) for kv in v.stdout.readline().split()[1:])
+        cmd = mavutil.mavlink_connection(urls["cmd"].replace("udpin", "udpout"),
+                                         source_system=254, source_component=190)
+        assert gcs.wait_heartbeat(timeout=10) is not None
+        yield gcs, cmd
+    finally:
+        v.terminate()
+        assert v.wait(timeout=10) == 0
+        gcs.close()
+        if cmd is not None:
+            cmd.close()
+
+
+def _collect(m, seconds, types):
+    out = []
+    end = time.time() + seconds
+    while time.time() < end:
+        x = m.recv_match(type=list(types), blocking=True, timeout=0.05)
+        if x is not None:
+            out.append(x)
+    return out
+
+
+def _send_command(m, command, *params):
+    p = list(params) + [0.0] * (7 - len(params))
+    m.mav.command_long_send(1, 1, command, 0, *p)
+
+
+def _mot_params(msgs, name):
+    return [x for x in msgs if x.get_type() == "PARAM_VALUE" and x.param_id == name]
+
+
+def test_fault_by_command_announces_parameter(links):
+    gcs, cmd = links
+    _send_command(gcs, M.MAV_CMD_INJECT_FAILURE, 101, 5, 4, 0.2)
+    got = _collect(gcs, 1.5, ("COMMAND_ACK", "PARAM_VALUE"))
+    acks = [x for x in got if x.get_type() == "COMMAND_ACK"
+            and x.command == M.MAV_CMD_INJECT_FAILURE]
+    assert acks and acks[0].result == M.MAV_RESULT_ACCEPTED
+    pv = _mot_params(got, "SIM_MOT4_LOSS")
+    assert pv and abs(pv[0].param_value - 0.2) < 1e-6
+    assert got.index(acks[0]) < got.index(pv[0])          # the ACK first
+    assert not _mot_params(got, "SIM_MOT1_LOSS")          # only what changed
+    # from a script on the command port: the GCS's list learns it too
+    _send_command(cmd, M.MAV_CMD_INJECT_FAILURE, 101, 0, 4, 0)
+    ack = cmd.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
+    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+    pv = _mot_params(_collect(gcs, 1.5, ("PARAM_VALUE",)), "SIM_MOT4_LOSS")
+    assert pv and pv[0].param_value == 0.0
+    # motor 0 = all: four announcements; a denied command changes nothing, announces nothing
+    _send_command(gcs, M.MAV_CMD_INJECT_FAILURE, 101, 1, 0, 0)
+    got = _collect(gcs, 1.5, ("PARAM_VALUE",))
+    assert all(_mot_params(got, f"SIM_MOT{i}_LOSS")[0].param_value == 1.0 for i in range(1, 5))
+    _send_command(gcs, M.MAV_CMD_INJECT_FAILURE, 101, 5, 7, 0.2)
+    got = _collect(gcs, 1.0, ("COMMAND_ACK", "PARAM_VALUE"))
+    assert [x.result for x in got if x.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_DENIED]
+    assert not [x for x in got if x.get_type() == "PARAM_VALUE"]
+    _send_command(gcs, M.MAV_CMD_INJECT_FAILURE, 101, 0, 0, 0)
+    got = _collect(gcs, 1.5, ("PARAM_VALUE",))
+    assert all(_mot_params(got, f"SIM_MOT{i}_LOSS")[0].param_value == 0.0 for i in range(1, 5))
+
+
+def _check_home(h):
+    assert h.latitude == round(HOME_LAT_DEG * 1e7) and h.longitude == round(HOME_LON_DEG * 1e7)
+    assert h.altitude == round(HOME_ALT_M * 1000)
+    assert list(h.q) == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_home_position_answered(links):
+    gcs, _ = links
+    gcs.recv_match(type="STATUSTEXT", blocking=False)
+    _send_command(gcs, M.MAV_CMD_GET_HOME_POSITION)       # what MAVProxy sends
+    got = _collect(gcs, 1.5, ("COMMAND_ACK", "HOME_POSITION", "STATUSTEXT"))
+    acks = [x for x in got if x.get_type() == "COMMAND_ACK"]
+    assert [a.result for a in acks] == [M.MAV_RESULT_ACCEPTED]
+    homes = [x for x in got if x.get_type() == "HOME_POSITION"]
+    assert len(homes) == 1 and homes[0].get_srcSystem() == 1
+    _check_home(homes[0])
+    assert not [x for x in got if x.get_type() == "STATUSTEXT" and "410" in x.text]
+    _send_command(gcs, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+    got = _collect(gcs, 1.5, ("COMMAND_ACK", "HOME_POSITION"))
+    assert [x.result for x in got if x.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_ACCEPTED]
+    homes = [x for x in got if x.get_type() == "HOME_POSITION"]
+    assert len(homes) == 1
+    _check_home(homes[0])
