@@ -125,3 +125,26 @@ def test_home_position_answered(links):
     homes = [x for x in got if x.get_type() == "HOME_POSITION"]
     assert len(homes) == 1
     _check_home(homes[0])
+
+
+def test_quadftc_fault_prints_whole_statustext(links):
+    """`quadftc fault` joins the vehicle's chunked STATUSTEXT (MAVLink 2 id/chunk_seq) into one
+    line, and exits 0 on ACCEPTED, 1 on DENIED."""
+    gcs, cmd = links
+    url = cmd.address if hasattr(cmd, "address") else None
+    port = cmd.port.getpeername()[1] if url is None else int(url.split(":")[-1])
+    run = [sys.executable, "-m", "quadftc_sitl.cli", "fault", "--connect",
+           f"udpout:127.0.0.1:{port}"]
+    ok = subprocess.run(run + ["--motor", "4", "--loss", "0.2"], capture_output=True, text=True,
+                        timeout=30)
+    assert ok.returncode == 0, ok.stderr
+    assert "ACCEPTED" in ok.stdout
+    texts = [ln for ln in ok.stdout.splitlines() if ln.startswith("STATUSTEXT:")]
+    assert texts and any("(INJECT_FAILURE SLOW)" in t for t in texts), ok.stdout
+    bad = subprocess.run(run + ["--motor", "7", "--loss", "0.2"], capture_output=True, text=True,
+                         timeout=30)
+    assert bad.returncode == 1 and "DENIED" in bad.stdout
+    assert any("motor must be 1..4" in ln for ln in bad.stdout.splitlines()), bad.stdout
+    clear = subprocess.run(run + ["--motor", "4", "--clear"], capture_output=True, text=True,
+                           timeout=30)
+    assert clear.returncode == 0

@@ -42,6 +42,7 @@ class GroundScript:
         self.sim_ns = sim_ns
         self.target = target
         self.statustexts: list[str] = []
+        self._chunks: dict[int, list[str]] = {}
         self.params: dict[str, float] = {}
         self.param_count: int | None = None
         self.param_index: dict[int, str] = {}
@@ -66,8 +67,7 @@ class GroundScript:
         for m in msgs:
             t = m.get_type()
             if t == "STATUSTEXT":
-                txt = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
-                self.statustexts.append(txt.rstrip("\x00"))
+                self._statustext(m)
             elif t == "PARAM_VALUE":
                 n = param_name(m)
                 self.params[n] = m.param_value
@@ -94,6 +94,26 @@ class GroundScript:
             self.pump(0.05)
         return self.heartbeat
 
+    def _statustext(self, m) -> None:
+        """Collect a STATUSTEXT, joining MAVLink 2 chunks (same non-zero ``id``): a chunk
+        shorter than the 50-character field ends the text."""
+        txt = (m.text if isinstance(m.text, str) else m.text.decode(errors="replace"))
+        whole = "\x00" in txt or len(txt) < 50
+        txt = txt.split("\x00", 1)[0]
+        cid = getattr(m, "id", 0)
+        if not cid:
+            self.statustexts.append(txt)
+            return
+        parts = self._chunks.setdefault(cid, [])
+        parts.append(txt)
+        if whole:
+            self.statustexts.append("".join(self._chunks.pop(cid)))
+
+    def _flush_chunks(self) -> None:
+        """Texts whose last chunk never came: keep what arrived rather than lose it."""
+        for cid in list(self._chunks):
+            self.statustexts.append("".join(self._chunks.pop(cid)))
+
     # -- commands -------------------------------------------------------------------------
     def command(self, cmd: int, params, timeout: float = 1.0, retries: int = 5):
         """COMMAND_LONG -> (result, statustexts received meanwhile). Retries carry an increasing
@@ -111,6 +131,10 @@ class GroundScript:
                 for a in self.acks:
                     if a.command == cmd:
                         self.pump(0.05)   # the STATUSTEXT that may follow the ACK
+                        end = time.monotonic() + 0.5
+                        while self._chunks and time.monotonic() < end:
+                            self.pump(0.02)   # its further chunks
+                        self._flush_chunks()
                         return a.result, self.statustexts[first_text:]
         raise DriverError(f"no COMMAND_ACK for command {cmd}")
 
