@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from ..core.vehicle import Mixer, Vehicle
 from ..core.wire import Observation
-from .base import AttitudeLaw
+from .base import AttitudeLaw, wrap_pi
 
 
 @dataclass
@@ -61,6 +61,7 @@ class FlightController:
         ut = self.altitude.thrust(v.mass_kg, v.gravity_m_s2, self.reference.altitude_m,
                                   obs.altitude_m, obs.climb_m_s, obs.attitude[0], obs.attitude[1])
         u = self.mixer.saturate(self.mixer.inverse((ut, *tau)))
-        err = tuple(a - b for a, b in zip(obs.attitude, xd))
+        att = obs.attitude
+        err = (att[0] - xd[0], att[1] - xd[1], wrap_pi(att[2] - xd[2]))  # yaw wraps at ±π
         self.last = Step(u, tau, ut, xd, err)
         return u

@@ -62,11 +62,6 @@ class FlightRecorderArrays:
                          scenario.faults.onsets())
 
 
-def wrap_err(att, ref):
-    from ..controllers.base import wrap_pi
-    return (att[0] - ref[0], att[1] - ref[1], wrap_pi(att[2] - ref[2]))
-
-
 def build_controller(scenario: Scenario, law: str, preset: str = "tuned",
                      **overrides) -> FlightController:
     """The controller side: a law on the *nominal* model (the controller does not know faults
@@ -132,7 +127,7 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
         obs, controls = controller_step(fc, hil)
         u_wire = decode_motors(controls, v.u_min, v.u_max)
         st = fc.last
-        rec.add(t, obs.attitude, st.reference, wrap_err(obs.attitude, st.reference), u_wire,
+        rec.add(t, obs.attitude, st.reference, st.error, u_wire,
                 plant.faults.snapshot(), fc.law.internals())
         vehicle_step(plant, controls)
         if progress is not None and k % 5000 == 0:

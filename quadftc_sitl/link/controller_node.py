@@ -20,7 +20,7 @@ import time
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..core.reference import HoldReference
-from ..core.sim import build_controller, controller_step, wrap_err
+from ..core.sim import build_controller, controller_step
 from ..core.wire import HilState, decode_motors, euler_to_quaternion, quaternion_to_euler, \
     state_is_finite
 from ..scenario import load_scenario, resolve_scenario
@@ -144,7 +144,7 @@ class ControllerNode:
         st = fc.last
         if self.record_internals:
             v = fc.vehicle
-            vals = [obs.t_s, *obs.attitude, *st.reference, *wrap_err(obs.attitude, st.reference),
+            vals = [obs.t_s, *obs.attitude, *st.reference, *st.error,
                     *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
             for vv in self.law.internals().values():
                 vals.extend(vv)
