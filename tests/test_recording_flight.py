@@ -224,3 +224,136 @@ def test_export_and_replay_cli(tmp_path, capsys):
     sock.close()
     assert code == 0 and "10 frames sent" in text
     assert got == frames[10:20]
+
+
+# ------------------------------------------------------------------ streaming load_flight
+
+
+def _dict_reference(path, dt):
+    """What load_flight built before it streamed: every row a dict, first row of a step wins."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        rows = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages(
+            topics=[INTERNALS_TOPIC], log_time_order=False)]
+    by_step = {}
+    for r in rows:
+        by_step.setdefault(int(round(r["t_s"] / dt)), r)
+    steps = sorted(by_step)
+    ordered = [by_step[k] for k in steps]
+    out = {"t": np.array([k * dt for k in steps])}
+    for key in ordered[0]:
+        if key == "thrust":
+            out[key] = np.array([r[key] for r in ordered])
+        elif key != "t_s":
+            out[key] = np.array([tuple(r[key]) for r in ordered])
+    return out
+
+
+def _same(a, b):
+    return a.dtype == b.dtype and a.shape == b.shape and (
+        a.tobytes() == b.tobytes() if a.dtype != object else a.tolist() == b.tolist())
+
+
+def _row(k, dt, v=0.0, **extra):
+    x = [k * 1e-3 + v, -k * 2e-3, 0.1 + k * 1e-5]
+    return {"t_s": k * dt, "attitude": x, "reference": x[::-1], "error": [a - b for a, b in zip(x, x[::-1])],
+            "torque": x, "thrust": 17.0 + k * 1e-4, "motors": [400.0 + k * 1e-3, 410.0, 420.0, 430.0],
+            "s": [v, k, -k * 0.5], **extra}
+
+
+def _write_rows(path, rows, dt=0.001):
+    with FlightRecorder(path) as rec:
+        rec.add_metadata("quadftc.run", {"law": "smc", "dt_s": repr(dt)})
+        rec.json(FAULTS_TOPIC, {"t_s": 0.0, "step": 0, "loss": [0, 0, 0, 0]}, 0)
+        for i, r in enumerate(rows):
+            rec.json(INTERNALS_TOPIC, r, i)
+
+
+def _flights_to_stream(dt=0.001):
+    n = 9000  # more rows than a block, several MCAP chunks
+    plain = [_row(k, dt) for k in range(n)]
+    messy = [_row(k, dt) for k in range(n)]
+    messy[100:110] = messy[100:110][::-1]  # out of order
+    messy.insert(500, _row(499, dt, v=9.0))  # a repeat: the first row (v=0) wins
+    messy.insert(20, _row(7000, dt, v=5.0))  # a step logged early: it wins over the later one
+    del messy[3000:3005]  # a gap
+    messy.append(_row(50, dt, v=7.0, late=[1, 2]))  # a repeat with another key, dropped
+    ints = [{"t_s": k * dt, "attitude": [k, 0, 0], "reference": [0, 0, 0], "error": [0, 0, k],
+             "motors": [1, 1, 1, 1], "w": [k]} for k in range(5000)]
+    ints[4500]["attitude"] = [0.5, 0, 0]  # one float row: the column is float64, like np.array
+    other_keys = [_row(k, dt) for k in range(5000)]
+    for k in range(2000, 2100):
+        other_keys[k] = _row(k, dt, extra_key=[k, k])  # extra keys on later rows are ignored
+    nulls = [_row(k, dt) for k in range(5000)]
+    nulls[4000]["s"] = [None, 1.0, 2.0]  # NaN recorded as null: an object column, as before
+    return {"plain": plain, "messy": messy, "ints": ints, "other_keys": other_keys, "nulls": nulls}
+
+
+@pytest.mark.parametrize("case", ["plain", "messy", "ints", "other_keys", "nulls"])
+@pytest.mark.parametrize("grow", [False, True])
+def test_streaming_load_flight_matches_the_dict_version(tmp_path, monkeypatch, case, grow):
+    from quadftc_sitl.recording import flightlog
+
+    if grow:  # no usable message count: the columns grow by doubling from one row, small blocks
+        monkeypatch.setattr(flightlog, "_MAX_PREALLOC", 1)
+        monkeypatch.setattr(flightlog, "_BLOCK", 97)
+    rows = _flights_to_stream()[case]
+    path = tmp_path / f"{case}.mcap"
+    _write_rows(path, rows)
+    log, _, meta = load_flight(path)
+    want = _dict_reference(path, meta["dt_s"])
+    assert _same(log.t, want["t"])
+    for key in ("attitude", "reference", "error", "motors"):
+        assert _same(getattr(log, key), want[key]), key
+    assert list(log.internals) == [k for k in want if k not in
+                                   ("t", "attitude", "reference", "error", "torque", "thrust", "motors")]
+    for key, v in log.internals.items():
+        assert _same(v, want[key]), key
+    for key in ("torque", "thrust"):
+        assert (key in log.extra) == (key in want) and (key not in want or _same(log.extra[key], want[key])), key
+    assert log.losses.shape == (len(want["t"]), 4)
+    if case == "messy":
+        assert len(log.t) == 9000 - 5 and log.internals["s"][499, 0] == 0.0
+        assert log.internals["s"][7000 - 5, 0] == 5.0 and "late" not in log.internals
+    if case == "ints":
+        assert log.attitude.dtype == np.float64 and log.motors.dtype == np.int64
+
+
+def test_streaming_load_flight_errors(tmp_path):
+    dt = 0.001
+    missing = [_row(k, dt) for k in range(10)]
+    del missing[6]["motors"]
+    _write_rows(tmp_path / "missing.mcap", missing)
+    with pytest.raises(LogError, match=r"not as expected \(KeyError: 'motors'\)"):
+        load_flight(tmp_path / "missing.mcap")
+    # the same row as a repeat of step 5 is dropped: no error
+    missing[6]["t_s"] = 5 * dt
+    _write_rows(tmp_path / "repeat.mcap", missing)
+    assert len(load_flight(tmp_path / "repeat.mcap")[0].t) == 9
+    scalar = [_row(k, dt) for k in range(10)]
+    scalar[3]["s"] = 1.0
+    _write_rows(tmp_path / "scalar.mcap", scalar)
+    with pytest.raises(LogError, match=r"not as expected \((TypeError|ValueError)"):
+        load_flight(tmp_path / "scalar.mcap")
+    ragged = [_row(k, dt) for k in range(10)]
+    ragged[8]["error"] = [0.0, 1.0]
+    _write_rows(tmp_path / "ragged.mcap", ragged)
+    with pytest.raises(LogError, match=r"not as expected \(ValueError"):
+        load_flight(tmp_path / "ragged.mcap")
+    no_time = [_row(k, dt) for k in range(10)]
+    no_time[0]["t_s"] = None
+    _write_rows(tmp_path / "no_time.mcap", no_time)
+    with pytest.raises(LogError, match=r"not as expected \(TypeError"):
+        load_flight(tmp_path / "no_time.mcap")
+    with FlightRecorder(tmp_path / "notjson.mcap") as rec:
+        rec.add_metadata("quadftc.run", {"law": "smc", "dt_s": "0.001"})
+        rec.json(INTERNALS_TOPIC, _row(0, dt), 0)
+        rec.json_bytes(INTERNALS_TOPIC, b'{"t_s": 0.001, "attitude": [0', 1)
+    with pytest.raises(LogError, match=f"{INTERNALS_TOPIC} holds a message that is not JSON"):
+        load_flight(tmp_path / "notjson.mcap")
+    with FlightRecorder(tmp_path / "spaces.mcap") as rec:  # JSON json.loads takes, not the fast path
+        rec.add_metadata("quadftc.run", {"law": "smc", "dt_s": "0.001"})
+        for k in range(3):
+            rec.json_bytes(INTERNALS_TOPIC, b"\n " + json.dumps(_row(k, dt), indent=1).encode() + b" \n", k)
+    assert load_flight(tmp_path / "spaces.mcap")[0].internals["s"][:, 1].tolist() == [0, 1, 2]

@@ -20,6 +20,9 @@ attachments named in :mod:`.topics`:
   ``quadftc.run`` metadata), ``metadata`` (every metadata record, name -> dict),
   ``attachments`` (name -> media type), ``scenario_error``.
 
+The file is read once, one MCAP chunk at a time, the rows going straight into numpy columns
+(preallocated from the summary's message count): memory is about the arrays themselves.
+
 Errors about the file (missing, not MCAP, truncated: run ``quadftc log recover``, no
 messages, no flight in it) raise :class:`.logtools.LogError` with a message naming the file.
 
@@ -33,12 +36,18 @@ import dataclasses
 import json
 import os
 import re
+import struct
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import get_chunk_data_stream
 
 from .logtools import LogError, check
 from .topics import (
@@ -111,26 +120,212 @@ def scenario_from_attachments(attachments: dict[str, bytes], scenario_name: str 
 
 
 # ------------------------------------------------------------------ reading
+#
+# One pass over the file, one MCAP chunk in memory at a time: each controller row is parsed
+# (json.loads) and goes into a block of at most _BLOCK rows, which becomes numpy columns
+# (np.array over the block: the dtype, shape and values np.array over all rows would give) in
+# arrays preallocated from the summary's message count (grown by doubling without one).  Only
+# after the last row are the steps known (dt may come from the rows): the steps are then sorted
+# and deduplicated (first row wins) by indexing the columns, a no-op for the usual in-order file.
+
+_BLOCK = 4096
+_MAX_PREALLOC = 1 << 24  # rows: a damaged count does not allocate beyond this (it grows instead)
+_RECORD = struct.Struct("<BQ")  # opcode, length
+_CHANNEL_ID = struct.Struct("<H")
+_MESSAGE = int(Opcode.MESSAGE)
+_MESSAGE_HEAD = 22  # channel id, sequence, log time, publish time
 
 
-def _read(path: str) -> tuple[list[dict], list[dict], dict[str, dict], dict[str, tuple[str, bytes]]]:
-    rows: list[dict] = []
+class _Rows:
+    """The controller rows as numpy columns, filled a block at a time.
+
+    ``ts`` (the ``t_s`` column) and ``cols`` (every other key) hold ``n`` rows in arrival order;
+    ``runs`` lists ``(first row, keys)`` for each run of consecutive rows with the same keys
+    (one run in a normal flight).  The first row that is not as expected stops the filling
+    (``error``); the rows are still counted.
+    """
+
+    def __init__(self, capacity: int = 0):
+        self.n = 0
+        self.cap = max(1, min(capacity, _MAX_PREALLOC)) if capacity > 0 else _BLOCK
+        self.ts: np.ndarray | None = None
+        self.cols: dict[str, np.ndarray] = {}
+        self.runs: list[tuple[int, tuple]] = []
+        self.error: BaseException | None = None
+        self._block: list[dict] = []
+        self._keys: tuple | None = None
+        self._filled = 0
+
+    def add(self, row: Any) -> None:
+        self.n += 1
+        if self.error is not None:
+            return
+        if type(row) is not dict:
+            self._fail(TypeError(f"a row is {type(row).__name__}, not an object"))
+            return
+        keys = tuple(row)
+        if keys != self._keys:
+            self._flush()
+            self._keys = keys
+            self.runs.append((self.n - 1, keys))
+        self._block.append(row)
+        if len(self._block) >= _BLOCK:
+            self._flush()
+
+    def finish(self) -> "_Rows":
+        self._flush()
+        if self.error is None and self.ts is not None:
+            n = self.n
+            if len(self.ts) != n:  # grown past the count: trim (a copy, so the spare room goes)
+                self.ts = self.ts[:n].copy()
+                self.cols = {k: v[:n].copy() for k, v in self.cols.items()}
+        return self
+
+    def _fail(self, exc: BaseException) -> None:
+        self.error = exc
+        self._block = []
+        self.ts = None
+        self.cols = {}
+
+    def _flush(self) -> None:
+        block, self._block = self._block, []
+        if not block or self.error is not None:
+            return
+        try:
+            self._convert(block)
+        except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+            self._fail(exc)
+
+    def _column(self, key: str, v: np.ndarray, a: int) -> None:
+        col = self.cols.get(key)
+        if col is None:
+            col = self.cols[key] = np.zeros((self.cap,) + v.shape[1:], dtype=v.dtype)
+        elif col.shape[1:] != v.shape[1:]:
+            raise ValueError(f"{key!r} changes shape from {col.shape[1:]} to {v.shape[1:]}")
+        elif col.dtype != v.dtype and np.result_type(col.dtype, v.dtype) != col.dtype:
+            col = self.cols[key] = col.astype(np.result_type(col.dtype, v.dtype))
+        col[a:a + len(v)] = v
+
+    def _convert(self, block: list[dict]) -> None:
+        a, m = self._filled, len(block)
+        if a + m > self.cap:
+            self._grow(a + m)
+        for key in self._keys:
+            v = np.array([r[key] for r in block])  # None (a NaN/inf recorded as null): object
+            if key == "t_s":
+                if v.ndim != 1 or v.dtype.kind not in "biuf":
+                    raise TypeError("'t_s' is not a number")
+                if self.ts is None:
+                    self.ts = np.zeros(self.cap)
+                self.ts[a:a + m] = v
+            elif key != "thrust" and v.ndim < 2:  # what tuple(r[key]) refused before
+                raise TypeError(f"{key!r} is a number, not a list")
+            else:
+                self._column(key, v, a)
+        if "t_s" not in self._keys:
+            raise KeyError("t_s")
+        self._filled = a + m
+
+    def _grow(self, need: int) -> None:
+        cap = self.cap
+        while cap < need:
+            cap *= 2
+
+        def grown(x: np.ndarray) -> np.ndarray:
+            y = np.zeros((cap,) + x.shape[1:], dtype=x.dtype)
+            y[:self._filled] = x[:self._filled]
+            return y
+
+        if self.ts is not None:
+            self.ts = grown(self.ts)
+        self.cols = {k: grown(v) for k, v in self.cols.items()}
+        self.cap = cap
+
+
+def _messages(reader, f, summary, topics: list[str]):
+    """``(topic, data)`` of the messages on ``topics`` in file order (what
+    ``iter_messages(topics, log_time_order=False)`` yields), one chunk in memory at a time.
+
+    The mcap reader's own file-order iteration queues every message of every chunk before
+    yielding the first one (and makes an object of every record, all topics): here the chunks
+    the summary indexes are decompressed one by one and their records walked with ``struct``.
+    Files without chunk indexes go through the reader.
+    """
+    if not summary.chunk_indexes:
+        for _, ch, msg in reader.iter_messages(topics=topics, log_time_order=False):
+            yield ch.topic, msg.data
+        return
+    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
+    record, channel_id = _RECORD.unpack_from, _CHANNEL_ID.unpack_from
+    for ci in summary.chunk_indexes:
+        if ci.message_index_offsets and not any(c in wanted for c in ci.message_index_offsets):
+            continue
+        f.seek(ci.chunk_start_offset + 1 + 8)
+        chunk = Chunk.read(ReadDataStream(f))
+        stream, size = get_chunk_data_stream(chunk)
+        del chunk
+        data = stream.read(size) if size else b""
+        del stream
+        if len(data) != size:
+            raise McapError(f"chunk at {ci.chunk_start_offset}: {len(data)} of {size} bytes")
+        pos = 0
+        while pos < size:
+            op, length = record(data, pos)
+            body = pos + 9
+            pos = body + length
+            if op == _MESSAGE:
+                if length < _MESSAGE_HEAD or pos > size:
+                    raise McapError(f"chunk at {ci.chunk_start_offset}: a message record is cut")
+                topic = wanted.get(channel_id(data, body)[0])
+                if topic is not None:
+                    yield topic, data[body + _MESSAGE_HEAD:pos]
+        if pos != size:
+            raise McapError(f"chunk at {ci.chunk_start_offset}: a record is cut")
+
+
+_SCAN = json.JSONDecoder().scan_once  # json.loads' C scanner, without its Python layers
+
+
+def _loads(data: bytes) -> Any:
+    """``json.loads(data)``: the usual message (UTF-8, one value, nothing around it) goes to the
+    scanner directly (~15 % faster); anything else, errors included, to json.loads."""
+    try:
+        text = data.decode()
+        doc, end = _SCAN(text, 0)
+        if end == len(text):
+            return doc
+    except (ValueError, StopIteration):
+        pass
+    return json.loads(data)
+
+
+def _read(path: str) -> tuple[_Rows, list[dict], dict[str, dict], dict[str, tuple[str, bytes]]]:
     faults: list[dict] = []
+    loads = _loads
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        topics = {c.topic for c in summary.channels.values()} if summary is not None else set()
-        want = [t for t in (INTERNALS_TOPIC, FAULTS_TOPIC) if t in topics]
-        if want:
-            for _, ch, msg in reader.iter_messages(topics=want, log_time_order=False):
-                try:
-                    doc = json.loads(msg.data)
-                except ValueError:
-                    raise LogError(f"{path}: {ch.topic} holds a message that is not JSON") from None
-                (rows if ch.topic == INTERNALS_TOPIC else faults).append(doc)
+        rows = _Rows()
+        if summary is not None:
+            topics = {c.topic for c in summary.channels.values()}
+            want = [t for t in (INTERNALS_TOPIC, FAULTS_TOPIC) if t in topics]
+            counts = summary.statistics.channel_message_counts if summary.statistics else {}
+            rows = _Rows(sum(counts.get(cid, 0) for cid, c in summary.channels.items()
+                             if c.topic == INTERNALS_TOPIC))
+            add = rows.add
+            if want:
+                for topic, data in _messages(reader, f, summary, want):
+                    try:
+                        doc = loads(data)
+                    except ValueError:
+                        raise LogError(f"{path}: {topic} holds a message that is not JSON") from None
+                    if topic == INTERNALS_TOPIC:
+                        add(doc)
+                    else:
+                        faults.append(doc)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         attachments = {a.name: (a.media_type, bytes(a.data)) for a in reader.iter_attachments()}
-    return rows, faults, metadata, attachments
+    return rows.finish(), faults, metadata, attachments
 
 
 def _float(s: Any) -> float | None:
@@ -153,7 +348,7 @@ def load_flight(path: str | os.PathLike):
         raise
     except Exception as exc:  # a damaged file that passed the footer check
         raise LogError(f"{p}: unreadable MCAP ({type(exc).__name__}: {exc})") from None
-    if not rows:
+    if not rows.n:
         raise LogError(f"{p}: holds no flight (no {INTERNALS_TOPIC} messages; "
                        f"is it a 'quadftc run' flight log?)")
     run = metadata.get(RUN_METADATA, {})
@@ -171,10 +366,15 @@ def load_flight(path: str | os.PathLike):
     except Exception as exc:  # ConfigError, ValueError, OSError...: report without it
         meta["scenario_error"] = str(exc)
 
+    def not_as_expected(exc: BaseException) -> LogError:
+        return LogError(f"{p}: {INTERNALS_TOPIC} / {FAULTS_TOPIC} messages not as expected "
+                        f"({type(exc).__name__}: {exc})")
+
     dt = scenario.dt_s if scenario is not None else _float(run.get("dt_s"))
     if dt is None:
-        ts = np.array([r["t_s"] for r in rows[:1000]], dtype=float)
-        d = np.diff(np.unique(ts))
+        if rows.error is not None:
+            raise not_as_expected(rows.error) from None
+        d = np.diff(np.unique(np.asarray(rows.ts[:1000], dtype=float)))
         if not len(d):
             raise LogError(f"{p}: cannot tell the step length (no scenario, no dt_s, one step)")
         dt = float(np.median(d))
@@ -183,25 +383,39 @@ def load_flight(path: str | os.PathLike):
     meta.update(law=law, preset=run.get("preset"), scenario=name, dt_s=dt)
 
     try:
+        if rows.error is not None:
+            raise rows.error
         log = _flightlog(rows, faults, dt, law, name, FlightLog)
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise LogError(f"{p}: {INTERNALS_TOPIC} / {FAULTS_TOPIC} messages not as expected "
-                       f"({type(exc).__name__}: {exc})") from None
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+        raise not_as_expected(exc) from None
     if scenario is not None:
         log.fault_times = scenario.faults.onsets()
     log.extra["source"] = p
     return log, scenario, meta
 
 
-def _flightlog(rows: list[dict], faults: list[dict], dt: float, law: str, name: str, FlightLog):
-    by_step: dict[int, dict] = {}
-    for r in rows:
-        k = int(round(r["t_s"] / dt))
-        by_step.setdefault(k, r)  # a repeat keeps the first row
-    steps = sorted(by_step)
-    ordered = [by_step[k] for k in steps]
-    n = len(ordered)
-    t = np.array([k * dt for k in steps])
+def _flightlog(rows: _Rows, faults: list[dict], dt: float, law: str, name: str, FlightLog):
+    n = rows.n
+    q = rows.ts / dt
+    bad = ~(np.abs(q) < 2.0 ** 62)
+    if bad.any():
+        int(round(float(q[bad][0])))  # NaN, inf: the error int(round(t_s / dt)) gives
+        raise ValueError(f"t_s = {float(rows.ts[bad][0])!r} is no step time")
+    ks = np.rint(q).astype(np.int64)  # round half to even, as round()
+    if n == 1 or bool(np.all(ks[1:] > ks[:-1])):  # in order, no repeat: the columns as they are
+        steps, kept = ks, None
+
+        def sel(a: np.ndarray) -> np.ndarray:
+            return a
+    else:  # sorted by step, a repeat keeps its first row (np.unique: first occurrences)
+        steps, kept = np.unique(ks, return_index=True)
+
+        def sel(a: np.ndarray) -> np.ndarray:
+            return a[kept]
+    first = 0 if kept is None else int(kept[0])  # the row of the first step: its keys are the log's
+    starts = [s for s, _ in rows.runs]
+    row_keys = rows.runs[int(np.searchsorted(starts, first, "right")) - 1][1]
+    t = steps.astype(np.float64) * dt
 
     # fault changes, in time order; forward-filled onto the steps
     changes = []
@@ -211,17 +425,34 @@ def _flightlog(rows: list[dict], faults: list[dict], dt: float, law: str, name: 
         changes.append((float(f["t_s"]), None if step is None else int(step), loss))
     changes.sort(key=lambda c: c[0])
     n_motors = len(changes[0][2]) if changes else 4
-    losses = np.zeros((n, n_motors))
+    losses = np.zeros((len(steps), n_motors))
     for t_s, step, loss in changes:
-        first = np.searchsorted(np.array(steps), step, "left") if step is not None \
+        i = np.searchsorted(steps, step, "left") if step is not None \
             else int(np.searchsorted(t, t_s - _TOL_S, "left"))
-        losses[first:] = loss
+        losses[i:] = loss
+
+    keys = [k for k in row_keys if k not in INTERNALS_FIXED]
+    used = [*keys, "attitude", "reference", "error", "motors",
+            *(k for k in ("torque", "thrust") if k in row_keys)]
+    if len(rows.runs) > 1:  # rows with other keys: every kept row must have the log's keys
+        mask = None
+        if kept is not None:
+            mask = np.zeros(n, dtype=bool)
+            mask[kept] = True
+        ends = starts[1:] + [n]
+        for key in used:
+            for (s, run_keys), e in zip(rows.runs, ends):
+                if key not in run_keys and (mask is None or mask[s:e].any()):
+                    raise KeyError(key)
+    else:
+        for key in used:
+            if key not in row_keys:
+                raise KeyError(key)
 
     def col(key: str) -> np.ndarray:
-        return np.array([tuple(r[key]) for r in ordered])
+        return sel(rows.cols[key])
 
-    keys = [k for k in ordered[0] if k not in INTERNALS_FIXED]
-    internals = {k: np.array([tuple(r[k]) for r in ordered]) for k in keys}
+    internals = {k: col(k) for k in keys}
     onsets, prev = [], (0.0,) * n_motors
     for t_s, _, loss in changes:
         if loss != prev and (not onsets or onsets[-1] != t_s):
@@ -229,10 +460,10 @@ def _flightlog(rows: list[dict], faults: list[dict], dt: float, law: str, name: 
         prev = loss
     log = FlightLog(law, name, t, col("attitude"), col("reference"), col("error"), col("motors"),
                     losses, internals, onsets)
-    if "torque" in ordered[0]:
+    if "torque" in row_keys:
         log.extra["torque"] = col("torque")
-    if "thrust" in ordered[0]:
-        log.extra["thrust"] = np.array([r["thrust"] for r in ordered])
+    if "thrust" in row_keys:
+        log.extra["thrust"] = col("thrust")
     log.extra["fault_changes"] = [(t_s, list(loss)) for t_s, _, loss in changes]
     return log
 
