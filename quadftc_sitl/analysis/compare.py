@@ -17,6 +17,14 @@ import sys
 import time
 from pathlib import Path
 
+# The default stream is looked up when called, not bound at import (pytest and other callers
+# swap sys.stdout); None means print nothing.
+STDOUT = object()
+
+
+def _out(stream):
+    return sys.stdout if stream is STDOUT else stream
+
 import numpy as np
 
 from .metrics import (AXES, DEFAULT_BAND_RAD, DEFAULT_SKIP_S, flight_metrics,
@@ -45,12 +53,13 @@ def _fly_one(scenario, label: str, preset: str, n: int):
 
 
 def fly(scenario, laws=DEFAULT_LAWS, preset: str = "tuned", steps: int | None = None,
-        stream=sys.stdout, jobs: int = 1) -> dict:
+        stream=STDOUT, jobs: int = 1) -> dict:
     """Fly each law (``NAME`` or ``NAME@PRESET``) on ``scenario``; one progress line per law.
 
     ``jobs`` > 1 flies laws in parallel processes: the flights are independent and each is
     deterministic, so the logs are the same as flown one after the other.
     """
+    stream = _out(stream)
     n = scenario.steps if steps is None else min(steps, scenario.steps)
 
     def said(label, log, wall):
@@ -282,7 +291,7 @@ def _no_nan(obj):
     return obj
 
 
-def report(scenario, logs: dict, out_dir=None, json_path=None, stream=sys.stdout, *,
+def report(scenario, logs: dict, out_dir=None, json_path=None, stream=STDOUT, *,
            onsets=None, skip_s: float = DEFAULT_SKIP_S, band_rad: float = DEFAULT_BAND_RAD,
            u_limits=None) -> dict:
     """Tables (to ``stream``), JSON (to ``json_path``) and figures (into ``out_dir``).
@@ -292,6 +301,7 @@ def report(scenario, logs: dict, out_dir=None, json_path=None, stream=sys.stdout
     Only the logs' t, error, motors, attitude, reference and fault_times are read.
     Returns the dict that is written as JSON.
     """
+    stream = _out(stream)
     if onsets is None:
         if scenario is not None:
             onsets = scenario.faults.onsets()

@@ -31,6 +31,14 @@ from __future__ import annotations
 import math
 import sys
 
+# The default stream is looked up when called, not bound at import (pytest and other callers
+# swap sys.stdout); None means print nothing.
+STDOUT = object()
+
+
+def _out(stream):
+    return sys.stdout if stream is STDOUT else stream
+
 import numpy as np
 from scipy import integrate, special
 
@@ -101,9 +109,10 @@ def measure(log, axis: int, s_tol: float, z_tol: float = 1e-4, c1: float = 0.0,
 
 
 def compare(scenario, preset: str = "tuned", axis: int = 1, seconds: float = 5.0,
-            z_tol: float = 1e-4, s_tol: float | None = None, stream=sys.stdout) -> dict:
+            z_tol: float = 1e-4, s_tol: float | None = None, stream=STDOUT) -> dict:
     """Fly the proposed law twice (its gains, and with c1 = 0: Lemma 1's own surface) on the
     first ``seconds`` of ``scenario``; report computed and measured reaching times."""
+    stream = _out(stream)
     from ..controllers import make_law, presets  # noqa: F401 (presets: gains as flown)
     from ..core.sim import build_controller, simulate
     steps = int(round(seconds / scenario.dt_s))
