@@ -35,8 +35,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         description="quadftc-sitl: MAVLink software-in-the-loop bridge for fault-tolerant "
                     "quadcopter attitude control (NN-ANFTSMC of Nguyen et al. 2020 and its "
                     "baselines). Run 'quadftc COMMAND --help' for each command.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="commands:\n" + "\n".join(f"  {k:<11} {v[1]}" for k, v in COMMANDS.items()))
+        epilog="Start with 'quadftc run' (the default scenario, every law, over UDP, recorded) or "
+               "'quadftc compare scenario1' (in process). Scenarios: scenarios/*.toml.")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     done = set()
     for name, (mod, _help) in COMMANDS.items():
