@@ -92,3 +92,24 @@ def test_sigkilled_run_is_recovered(tmp_path):
     time.sleep(1.0)
     ps = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True)
     assert ps.stdout.strip() == "", ps.stdout
+
+
+def test_quadftc_topics_have_schemas_that_validate(tmp_path):
+    """/controller/internals and /vehicle/faults carry a JSON Schema (Foxglove plots
+    `/controller/internals.s[0]` from it) and every message of a real flight validates."""
+    import jsonschema
+    from mcap.reader import make_reader
+    sc = _scenario(tmp_path, 6.0)
+    out = tmp_path / "flights"
+    assert cli.main(["run", str(sc), "--law", "nn_anftsmc", "--out", str(out), "--gcs", "none",
+                     "--quiet", "--no-report", "--steps", "600"]) == 0
+    seen = {}
+    with open(out / "e2e" / "nn_anftsmc.mcap", "rb") as f:
+        for schema, ch, msg in make_reader(f).iter_messages(
+                topics=["/controller/internals", "/vehicle/faults"]):
+            assert schema is not None and schema.encoding == "jsonschema", ch.topic
+            js = json.loads(schema.data)
+            jsonschema.validate(json.loads(msg.data), js)
+            seen[ch.topic] = seen.get(ch.topic, 0) + 1
+            assert js["properties"]["t_s"]["type"] == "number"
+    assert seen["/controller/internals"] == 600 and seen["/vehicle/faults"] >= 1

@@ -134,6 +134,8 @@ class Collector(threading.Thread):
     def _set_schema(self, s: dict) -> None:
         fields = [(name, int(n)) for name, n in s["fields"]]
         self.schema = fields
+        from ..recording.topics import internals_schema
+        self.sink.rec.declare_json(INTERNALS_TOPIC, internals_schema(fields))
         self.row = struct.Struct("<%dd" % sum(n for _, n in fields))
         from ..recording.jsonrow import internals_row
         self.template = internals_row(fields)
@@ -252,6 +254,8 @@ class Flight:
         try:
             rec.add_attachment(Path(sc.path).name, sc.source.encode(), "application/toml")
             rec.add_attachment("vehicle.toml", sc.vehicle.source.encode(), "application/toml")
+            from ..recording.topics import FAULTS_SCHEMA, FAULTS_TOPIC
+            rec.declare_json(FAULTS_TOPIC, FAULTS_SCHEMA)
             mode = ["--realtime", "--speed", repr(self.speed)] if self.realtime else []
             self._spawn("vehicle", ["vehicle", "--scenario", str(self.scenario_path),
                                     "--sim", "udpin:127.0.0.1:0", "--gcs", self.gcs,

@@ -518,6 +518,23 @@ class FlightRecorder:
         with self._lock:
             self._json_unlocked(topic, obj, log_time_ns, wall_time_ns, schema)
 
+    def declare_json(self, topic: str, schema: dict) -> None:
+        """Give the JSON channel ``topic`` its JSON Schema before its first message (for writers
+        that hand over pre-encoded rows: ``json_row``, ``json_bytes``). No effect once the
+        channel exists."""
+        with self._lock:
+            if not self._usable() or topic in self._json_channels:
+                return
+            try:
+                name = str(schema.get("title") or topic)
+                sid = self._schema_id(name, json.dumps(schema, separators=(",", ":")).encode())
+                cid = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                    schema_id=sid, metadata={})
+                self._json_channels[topic] = cid
+                self._counts[topic] = 0
+            except OSError as exc:
+                self._failed(exc)
+
     def json_row(self, topic: str, template: "JsonRow", values: tuple, log_time_ns: int,
                  wall_time_ns: int | None = None) -> None:
         """``json(topic, template.as_dict(values), ...)``, the same bytes, formatted with the
