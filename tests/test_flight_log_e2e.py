@@ -9,32 +9,13 @@ import time
 
 import pytest
 
+from _sitl import write_scenario
 from quadftc_sitl import cli
-from quadftc_sitl.core.vehicle import DEFAULT_VEHICLE
 from quadftc_sitl.recording.logtools import LogError, check
 
-SCENARIO = """
-name = "e2e"
-duration_s = {duration}
-dt_s = 0.001
-vehicle = "{vehicle}"
-[reference]
-altitude_m = 10.0
-roll  = {{ amplitude_rad = 0.2,  frequency_hz = 0.1,  phase_rad = 0.0 }}
-pitch = {{ amplitude_rad = 0.15, frequency_hz = 0.07, phase_rad = 1.0472 }}
-[disturbance]
-offset_rad_s2 = [0.1, 0.1, 0.1]
-[[fault]]
-t_s = 5.5
-motor = 4
-loss = 0.2
-"""
-
-
 def _scenario(tmp_path, duration):
-    p = tmp_path / "e2e.toml"
-    p.write_text(SCENARIO.format(duration=duration, vehicle=DEFAULT_VEHICLE.as_posix()))
-    return p
+    """The shared short scenario with its fault at 5.5 s (the comparison skips the first 5 s)."""
+    return write_scenario(tmp_path, duration=duration, fault_t=5.5, name="e2e.toml")
 
 
 def test_report_from_logs_equals_live_run(tmp_path, capsys):
@@ -43,8 +24,8 @@ def test_report_from_logs_equals_live_run(tmp_path, capsys):
     out = tmp_path / "flights"
     assert cli.main(["run", str(sc), "--law", "smc,nn_anftsmc", "--out", str(out),
                      "--gcs", "none", "--quiet"]) == 0
-    live = json.loads((out / "e2e" / "comparison.json").read_text())
-    mcaps = [out / "e2e" / "smc.mcap", out / "e2e" / "nn_anftsmc.mcap"]
+    live = json.loads((out / "robust" / "comparison.json").read_text())
+    mcaps = [out / "robust" / "smc.mcap", out / "robust" / "nn_anftsmc.mcap"]
     assert cli.main(["report", *map(str, mcaps), "--json", str(tmp_path / "r.json")]) == 0
     from_logs = json.loads((tmp_path / "r.json").read_text())
     capsys.readouterr()
@@ -65,7 +46,7 @@ def test_sigkilled_run_is_recovered(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(sc), "--law",
                              "smc", "--out", str(out), "--gcs", "none", "--quiet",
                              "--no-report"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    mcap = out / "e2e" / "smc.mcap"
+    mcap = out / "robust" / "smc.mcap"
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and (not mcap.exists() or mcap.stat().st_size < 300_000):
         time.sleep(0.1)
@@ -104,7 +85,7 @@ def test_quadftc_topics_have_schemas_that_validate(tmp_path):
     assert cli.main(["run", str(sc), "--law", "nn_anftsmc", "--out", str(out), "--gcs", "none",
                      "--quiet", "--no-report", "--steps", "600"]) == 0
     seen = {}
-    with open(out / "e2e" / "nn_anftsmc.mcap", "rb") as f:
+    with open(out / "robust" / "nn_anftsmc.mcap", "rb") as f:
         for schema, ch, msg in make_reader(f).iter_messages(
                 topics=["/controller/internals", "/vehicle/faults"]):
             assert schema is not None and schema.encoding == "jsonschema", ch.topic

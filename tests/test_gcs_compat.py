@@ -8,7 +8,6 @@ pymavlink client against a real vehicle process on 127.0.0.1.
   answered with HOME_POSITION (home = the local origin, PX4 SITL's Zurich) instead of
   UNSUPPORTED + a STATUSTEXT every 2 s; REQUEST_MESSAGE(HOME_POSITION) too.
 """
-import socket
 import subprocess
 import sys
 import time
@@ -16,22 +15,16 @@ import time
 import pytest
 from pymavlink import mavutil
 
+from _sitl import free_udp_port
+
 from quadftc_sitl.core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
 
 M = mavutil.mavlink
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.fixture(scope="module")
 def links():
-    port = _free_udp_port()
+    port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                      source_component=190)
     v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",

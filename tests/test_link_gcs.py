@@ -1,6 +1,5 @@
 """A pymavlink ground station on 127.0.0.1 against real vehicle + controller processes."""
 import math
-import socket
 import subprocess
 import sys
 import time
@@ -8,20 +7,14 @@ import time
 import pytest
 from pymavlink import mavutil
 
+from _sitl import free_udp_port
+
 M = mavutil.mavlink
-
-
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @pytest.fixture(scope="module")
 def gcs():
-    port = _free_udp_port()
+    port = free_udp_port()
     # bind first: the vehicle's udpout then always reaches us
     m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                    source_component=190)

@@ -22,18 +22,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadftc_sitl.recording.fastdecode import fast_decoder, spec_for
 from quadftc_sitl.recording.logtools import check, iter_frames
 from quadftc_sitl.recording.recorder import FlightRecorder
+from quadftc_sitl.recording.schemas import _INT_RANGES as _INT
 from quadftc_sitl.recording.schemas import _base_type, _fields, message_schema, message_to_json
 
-_INT = {
-    "int8_t": (-(2**7), 2**7 - 1),
-    "uint8_t": (0, 2**8 - 1),
-    "int16_t": (-(2**15), 2**15 - 1),
-    "uint16_t": (0, 2**16 - 1),
-    "int32_t": (-(2**31), 2**31 - 1),
-    "uint32_t": (0, 2**32 - 1),
-    "int64_t": (-(2**63), 2**63 - 1),
-    "uint64_t": (0, 2**64 - 1),
-}
 CLASSES = [c for i, c in sorted(mavlink.mavlink_map.items()) if i != 256]
 
 

@@ -18,7 +18,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from _robust import free_udp_port
+from _sitl import free_udp_port
 
 CLI = [sys.executable, "-m", "quadftc_sitl.cli"]
 

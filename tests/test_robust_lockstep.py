@@ -6,7 +6,7 @@ the recording still holds every frame each process counted. A ground station tha
 import numpy as np
 import pytest
 
-from _robust import (assert_recording_complete, assert_same_flight, free_udp_port, stats_of,
+from _sitl import (assert_recording_complete, assert_same_flight, free_udp_port, stats_of,
                      write_scenario)
 from quadftc_sitl.link.options import LinkOptions
 from quadftc_sitl.link.run import run_flights

@@ -8,7 +8,7 @@ without impairment) - the delay costs the tuned 1 kHz law a lot, but it stays bo
 test's bound is 0.8 rad, RMS 0.25 rad."""
 import numpy as np
 
-from _robust import stats_of, write_scenario
+from _sitl import stats_of, write_scenario
 from quadftc_sitl.link.options import LinkOptions
 from quadftc_sitl.link.run import run_flights
 

@@ -17,7 +17,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from _robust import assert_recording_complete, assert_same_flight, stats_of, write_scenario
+from _sitl import assert_recording_complete, assert_same_flight, stats_of, write_scenario
 from quadftc_sitl.link import signing
 from quadftc_sitl.link.options import LinkOptions
 from quadftc_sitl.link.run import Flight, run_flights

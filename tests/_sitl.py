@@ -1,4 +1,4 @@
-"""Shared by tests/test_robust_*.py: a short lockstep scenario, flights, comparisons."""
+"""Shared by the tests that fly the SITL: a short lockstep scenario, flights, comparisons, ports."""
 import json
 import socket
 
