@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import struct
 import sys
 import time
@@ -28,6 +27,7 @@ from ..recording.jsonrow import internals_row
 from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
 from . import guard as link_guard
+from .node import NodeBase
 from . import signing
 from .impair import Impairment
 from .options import (OptionError, add_controller_link_args, impair_from_args, key_from_args,
@@ -68,7 +68,7 @@ def row_schema(law) -> list[tuple[str, int]]:
     return fixed + [(k, len(v)) for k, v in law.internals().items()]
 
 
-class ControllerNode:
+class ControllerNode(NodeBase):
     record_internals = True   # the per-step row to /controller/internals (quadftc run --record)
 
     def __init__(self, scenario, law: str, preset: str, sim_url: str, tap: Tap,
@@ -319,8 +319,7 @@ class ControllerNode:
                                                   MODE, 0, M.MAV_STATE_ACTIVE, 3), self.last_ns)
 
     def run(self) -> int:
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, self._on_signal)
+        self.install_signals()
         mono = time.monotonic
         sim = self.sim
         next_hb = 0.0
@@ -348,16 +347,10 @@ class ControllerNode:
                         else:
                             self.handle(m)
                     except Exception as e:   # never crash on input
-                        self.handler_errors += 1
-                        if self.handler_errors <= 5:
-                            import traceback
-                            traceback.print_exception(e, file=sys.stderr)
+                        self._handler_error(e)
         finally:
             self.close()
         return 0
-
-    def _on_signal(self, signum, frame) -> None:
-        self.stop = True
 
     def stats(self) -> dict:
         return {"process": "controller", "law": self.law_name, "steps": self.steps,

@@ -16,7 +16,6 @@ See ``link/__init__.py`` for the message and port tables and the design decision
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from ..scenario import load_scenario, resolve_scenario
 from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
 from . import guard as link_guard
+from .node import NodeBase
 from . import signing
 from .impair import Impairment
 from .options import (OptionError, add_vehicle_link_args, impair_from_args, key_from_args,
@@ -114,7 +114,7 @@ def f32_decimal(v: float) -> float:
     return v
 
 
-class VehicleNode:
+class VehicleNode(NodeBase):
     def __init__(self, scenario, sim_url: str, gcs_urls: list[tuple[str, str, bool]],
                  tap: Tap, lockstep: bool = True, speed: float = 1.0, start_paused: bool = False,
                  pause_at: float = -1.0, timeout_ms: float = 50.0, quiet: bool = False,
@@ -716,12 +716,6 @@ class VehicleNode:
                 self._log("parent process gone: exiting")
                 self.stop = True
 
-    def _handler_error(self, e: Exception) -> None:
-        self.handler_errors += 1
-        if self.handler_errors <= 5:
-            import traceback
-            traceback.print_exception(e, file=sys.stderr)
-
     def _handle_sim_msgs(self, msgs) -> None:
         for m in msgs:
             try:
@@ -824,8 +818,7 @@ class VehicleNode:
             self.rt_base = None
 
     def run(self) -> int:
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, self._on_signal)
+        self.install_signals()
         if self.paused:
             self.next_pause_notice = 0.0
         mono = time.monotonic
@@ -852,9 +845,6 @@ class VehicleNode:
         finally:
             self.close()
         return 0
-
-    def _on_signal(self, signum, frame) -> None:
-        self.stop = True
 
     def stats(self) -> dict:
         return {"process": "vehicle", "steps": self.plant.step_index, "t_s": self.plant.t,

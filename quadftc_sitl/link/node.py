@@ -1,0 +1,27 @@
+"""What the vehicle and the controller process share: stopping cleanly, surviving their input."""
+from __future__ import annotations
+
+import signal
+import sys
+import traceback
+
+
+class NodeBase:
+    """SIGINT/SIGTERM set ``stop`` (the loop then closes its links and the recording cleanly);
+    an exception in a message handler is counted in ``handler_errors`` and the first five are
+    printed, but never stop the process: no input may crash it."""
+
+    stop = False
+    handler_errors = 0
+
+    def install_signals(self) -> None:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame) -> None:
+        self.stop = True
+
+    def _handler_error(self, e: Exception) -> None:
+        self.handler_errors += 1
+        if self.handler_errors <= 5:
+            traceback.print_exception(e, file=sys.stderr)
