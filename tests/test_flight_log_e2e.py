@@ -1,7 +1,6 @@
 """The flight log end to end, on real `quadftc run` flights (two processes, UDP on 127.0.0.1):
 the report from the logs alone equals the live run's, and a SIGKILLed run is recovered."""
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -12,7 +12,6 @@ import sys
 import threading
 import time
 
-import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M

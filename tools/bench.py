@@ -360,7 +360,7 @@ def table(res: dict) -> str:
         if i == 0:
             lines.append("  ".join("-" * n for n in w))
     lines.append("")
-    lines.append(f"stages (wall s): " + ", ".join(f"{k} {v:.1f}" for k, v in res["stages_s"]))
+    lines.append("stages (wall s): " + ", ".join(f"{k} {v:.1f}" for k, v in res["stages_s"]))
     return "\n".join(lines)
 
 

@@ -28,7 +28,6 @@ same tolerance), closed form for c1 = 0 and T_c1 for the c1 actually used.
 """
 from __future__ import annotations
 
-import math
 import sys
 
 # The default stream is looked up when called, not bound at import (pytest and other callers
