@@ -37,8 +37,9 @@ class FlightLog:
     extra: dict = field(default_factory=dict)
 
 
-class FlightRecorderArrays:
-    """Collects per-step rows; shared by the in-process loop and the SITL vehicle/controller."""
+class FlightLogBuilder:
+    """Collects the in-process loop's per-step rows into a :class:`FlightLog` (a flown SITL
+    flight is rebuilt from its MCAP by ``recording.flightlog.load_flight`` instead)."""
 
     def __init__(self):
         self.t, self.att, self.ref, self.err, self.u, self.loss = [], [], [], [], [], []
@@ -96,16 +97,16 @@ def controller_step(fc: FlightController, hil: HilState) -> tuple[Observation, t
     return obs, encode_motors(u, v.u_min, v.u_max)
 
 
-def vehicle_step(plant: Plant, controls) -> bool:
+def vehicle_step(plant: Plant, controls):
     """Vehicle side, step k: decode the controls and integrate one step. An unusable command
     (NaN, inf, outside [0, 1]) is refused and counted; the plant holds the last good one.
-    Returns whether the command was accepted."""
+    Returns the motor commands taken, or None if the command was refused."""
     v = plant.vehicle
     u = decode_motors(controls, v.u_min, v.u_max)
     if u is None:
         plant.accept(None)   # counts the refusal in plant.rejected_commands
     plant.step(u)
-    return u is not None
+    return u
 
 
 def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | None = None,
@@ -113,11 +114,10 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
     """Fly ``scenario`` with ``law`` in process. ``steps`` shortens the flight (tests)."""
     fc = build_controller(scenario, law, preset, **overrides)
     plant = build_plant(scenario)
-    v = scenario.vehicle
     n = scenario.steps if steps is None else min(steps, scenario.steps)
     events = list(scenario.faults.events)
     ei = 0
-    rec = FlightRecorderArrays()
+    rec = FlightLogBuilder()
     for k in range(n):
         t = k * scenario.dt_s
         while ei < len(events) and events[ei].t_s <= t + 1e-9:
@@ -125,11 +125,10 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
             ei += 1
         hil = vehicle_observation(plant)
         obs, controls = controller_step(fc, hil)
-        u_wire = decode_motors(controls, v.u_min, v.u_max)
+        loss = plant.faults.snapshot()
+        u_wire = vehicle_step(plant, controls)   # the commands as the plant received them
         st = fc.last
-        rec.add(t, obs.attitude, st.reference, st.error, u_wire,
-                plant.faults.snapshot(), fc.law.internals())
-        vehicle_step(plant, controls)
+        rec.add(t, obs.attitude, st.reference, st.error, u_wire, loss, fc.law.internals())
         if progress is not None and k % 5000 == 0:
             progress(k, n)
     return rec.finish(law, scenario)
