@@ -25,17 +25,7 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
-try:
-    from fastcrc.crc16 import mcrf4xx as _crc16   # what pymavlink uses when it is installed
-except ImportError:  # pragma: no cover - fastcrc comes with pymavlink
-    from pymavlink.generator.mavcrc import x25crc as _x25
-
-    def _crc16(data, initial=None):
-        c = _x25()
-        if initial is not None:
-            c.crc = initial
-        c.accumulate(bytes(data))
-        return c.crc
+from ..recording.fastdecode import crc16 as _crc16   # one CRC for the recorder and the sim link
 
 __all__ = ["FAST", "FastCodec", "SIM_CODECS", "decode_sim"]
 

@@ -39,19 +39,21 @@ from pymavlink.dialects.v20 import common as mavlink_dialect
 
 from .schemas import _base_type, _FLOAT_TYPES
 
-__all__ = ["FastSpec", "fast_decoder", "spec_for"]
+__all__ = ["FastSpec", "crc16", "fast_decoder", "spec_for"]
 
 try:
-    from fastcrc.crc16 import mcrf4xx as _crc16  # what pymavlink uses when it is there
+    from fastcrc.crc16 import mcrf4xx as crc16  # what pymavlink uses when it is there
 except ImportError:  # pragma: no cover - fastcrc comes with pymavlink
     from pymavlink.generator.mavcrc import x25crc as _x25
 
-    def _crc16(data: Any, initial: int | None = None) -> int:
+    def crc16(data: Any, initial: int | None = None) -> int:
+        """MAVLink's CRC-16/MCRF4XX of ``data``, continuing from ``initial``."""
         c = _x25()
         if initial is not None:
             c.crc = initial
         c.accumulate(bytes(data))
         return c.crc
+
 
 
 SETUP_SIGNING_ID = 256
@@ -151,7 +153,6 @@ def spec_for(msgid: int) -> FastSpec | None:
 def fast_decoder() -> Callable[[bytes], tuple[FastSpec, tuple, bytes] | None]:
     """``decode(raw) -> (spec, values, json_bytes)`` or None (use pymavlink)."""
     specs: dict[int, FastSpec | None] = {}
-    crc16 = _crc16
 
     def decode(raw: bytes) -> tuple[FastSpec, tuple, bytes] | None:
         n = len(raw)
