@@ -4,7 +4,9 @@ import socket
 
 import numpy as np
 
-from quadftc_sitl.link.flightlog import channel_counts, metadata
+from mcap.reader import make_reader
+
+from quadftc_sitl.recording.logtools import check
 from quadftc_sitl.link.run import flight_counts
 
 SCENARIO = """
@@ -34,6 +36,26 @@ def write_scenario(d, duration=1.0, fault_t=0.5, name="robust.toml"):
     path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix(), duration=duration,
                                     fault_t=fault_t))
     return path
+
+
+def channel_counts(path) -> dict[str, int]:
+    """Messages per topic, from the file's summary."""
+    return check(path).channel_counts
+
+
+def read_topics(path, topics) -> dict[str, list[tuple[int, dict]]]:
+    """The JSON messages of ``topics``, in log-time order: topic -> [(log_time_ns, obj)]."""
+    out: dict[str, list] = {t: [] for t in topics}
+    with open(path, "rb") as f:
+        for _schema, ch, msg in make_reader(f).iter_messages(topics=list(topics),
+                                                             log_time_order=True):
+            out[ch.topic].append((msg.log_time, json.loads(msg.data)))
+    return out
+
+
+def metadata(path) -> dict[str, dict[str, str]]:
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
 def stats_of(mcap):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from quadftc_sitl.core.sim import simulate
-from quadftc_sitl.link.flightlog import channel_counts, metadata, read_topics
+from _sitl import channel_counts, metadata, read_topics
 from quadftc_sitl.link.run import flight_counts, run_flights
 from quadftc_sitl.scenario import load_scenario
 

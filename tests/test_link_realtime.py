@@ -5,7 +5,7 @@ own frames in the MCAP (log_time = sim time, publish_time = wall time of sending
 HIL_STATE_QUATERNION, so process start-up is not counted."""
 import json
 
-from quadftc_sitl.link.flightlog import metadata
+from _sitl import metadata
 from quadftc_sitl.link.run import run_flights
 from quadftc_sitl.recording.logtools import iter_frames
 
