@@ -68,12 +68,6 @@ class Table:
             raise self.error(key, "must be one of " + ", ".join(repr(c) for c in choices), v)
         return v
 
-    def boolean(self, key: str, default: Any = ...) -> bool:
-        v = self.raw(key, default)
-        if not isinstance(v, bool):
-            raise self.error(key, "must be true or false", v)
-        return v
-
     def numbers(self, key: str, n: int, default: Any = ..., lo: float = -math.inf,
                 hi: float = math.inf) -> tuple[float, ...]:
         v = self.raw(key, default)
