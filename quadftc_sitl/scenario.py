@@ -27,7 +27,8 @@ from pathlib import Path
 from .config import ConfigError, Table, load_toml
 from .core.faults import Disturbance, FaultEvent, FaultSchedule, N_MOTORS
 from .core.reference import AttitudeReference, AxisReference, Sine
-from .core.vehicle import Vehicle, load_vehicle
+from .core.vehicle import Vehicle
+from .vehicle_file import load_vehicle
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 DEFAULT_SCENARIO = SCENARIO_DIR / "scenario2.toml"

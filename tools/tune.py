@@ -51,8 +51,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from quadftc_sitl.controllers import PRESETS_FILE  # noqa: E402
-from quadftc_sitl.core.sim import simulate  # noqa: E402
+from quadftc_sitl.controllers import LAWS, PRESETS_FILE  # noqa: E402
+from quadftc_sitl.sim import simulate  # noqa: E402
 from quadftc_sitl.scenario import load_scenario  # noqa: E402
 
 SCENARIO = REPO / "scenarios" / "nominal.toml"
@@ -168,7 +168,7 @@ def presets_text(picks: dict[str, dict], seconds: float, stamp: str) -> str:
              f"# constraints: no motor at a limit, |u - hover| <= {PEAK_DEV:g}, "
              f"TV after {TV_FROM_S:g} s <= {TV_CAP:g} /s;",
              f"# choice: most robust gains within {TOL:.0%} of the best cost. See docs/gains.md."]
-    for law in ("nn_anftsmc", "anftsmc", "asmc", "smc"):
+    for law in LAWS:   # the registry, in its order
         p = picks.get(law)
         lines.append("")
         lines.append(f"[tuned.{law}]")
@@ -186,11 +186,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=15.0, help="flight length (s)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
-    ap.add_argument("--laws", default=",".join(GRIDS))
+    ap.add_argument("--laws", default=",".join(x for x in LAWS if x in GRIDS))
     ap.add_argument("--write", action="store_true", help="write [tuned.*] into presets.toml")
     ap.add_argument("--dump", default=None, help="write every grid point's numbers as JSON here")
     a = ap.parse_args(argv)
     laws = [x for x in a.laws.split(",") if x]
+    bad = [x for x in laws if x not in GRIDS]
+    if bad:
+        print(f"tune.py: no tuning grid for {', '.join(bad)} (grids: {', '.join(GRIDS)})",
+              file=sys.stderr)
+        return 2
     picks: dict[str, dict] = {}
     every: dict[str, list] = {}
     t_all = time.perf_counter()

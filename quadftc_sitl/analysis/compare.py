@@ -1,7 +1,7 @@
 """``quadftc compare``: fly every law on a scenario in process, print tables, write JSON and figures.
 
 The numbers come from :func:`report`, which takes FlightLogs from anywhere: this command flies
-them with :func:`quadftc_sitl.core.sim.simulate`; ``quadftc run`` (two-process SITL) and
+them with :func:`quadftc_sitl.sim.simulate`; ``quadftc run`` (two-process SITL) and
 ``quadftc report FLIGHT.mcap`` rebuild them from recordings and call the same function, so the
 same flight gives the same table.
 
@@ -30,21 +30,22 @@ import numpy as np
 from .metrics import (AXES, DEFAULT_BAND_RAD, DEFAULT_SKIP_S, flight_metrics,
                       post_fault_rmse)
 
-DEFAULT_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
+from ..controllers import LAWS, law_title
+
+DEFAULT_LAWS = tuple(LAWS)   # the registry's built-in laws, in its order
 LOST_RAD = 0.5   # |error| beyond this: the law lost the vehicle (figures only)
-TITLES = {"nn_anftsmc": "NN-ANFTSMC", "anftsmc": "ANFTSMC", "asmc": "ASMC", "smc": "SMC"}
 
 
 def title(label: str) -> str:
     name, _, preset = label.partition("@")
-    t = TITLES.get(name, name)
+    t = law_title(name)   # the law class's title (registry, entry point or module:Class)
     return f"{t} ({preset})" if preset else t
 
 
 # --------------------------------------------------------------------------------- flying
 
 def _fly_one(scenario, label: str, preset: str, n: int):
-    from ..core.sim import simulate
+    from ..sim import simulate
     name, _, p = label.partition("@")
     t0 = time.perf_counter()
     log = simulate(scenario, name, p or preset, steps=n)
@@ -364,15 +365,16 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from ..controllers import LAWS, presets
+    from ..controllers import LawError, law_class, presets
     from ..scenario import load_scenario, resolve_scenario
     laws = [x for item in args.laws for x in item.split(",") if x]
     known = presets()
     for L in laws:
         name, _, p = L.partition("@")
-        if name not in LAWS:
-            print(f"quadftc compare: unknown law '{name}' (known: {', '.join(LAWS)})",
-                  file=sys.stderr)
+        try:
+            law_class(name)
+        except LawError as e:
+            print(f"quadftc compare: {e}", file=sys.stderr)
             return 2
         if (p or args.preset) not in known:
             print(f"quadftc compare: unknown preset '{p or args.preset}' "

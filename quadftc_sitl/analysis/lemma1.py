@@ -113,7 +113,7 @@ def compare(scenario, preset: str = "tuned", axis: int = 1, seconds: float = 5.0
     first ``seconds`` of ``scenario``; report computed and measured reaching times."""
     stream = _out(stream)
     from ..controllers import make_law, presets  # noqa: F401 (presets: gains as flown)
-    from ..core.sim import build_controller, simulate
+    from ..sim import build_controller, simulate
     steps = int(round(seconds / scenario.dt_s))
     rows = []
     for label, over in (("as tuned", {}), ("c1 = 0 (Lemma 1 surface)", {"c1": 0.0})):
@@ -177,7 +177,7 @@ def main(args) -> int:
     sc = load_scenario(resolve_scenario(args.scenario))
     axis = ("roll", "pitch", "yaw").index(args.axis)
     if args.e0 is not None:
-        from ..core.sim import build_controller
+        from ..sim import build_controller
         g = build_controller(sc, "nn_anftsmc", args.preset).law.gains
         k1, k2, a, r = g["lambda1"], g["lambda2"], g["alpha"], g["p"] / g["l"]
         print(f"T(e0={args.e0:g}) = {reaching_time(args.e0, k1, k2, a, r):.6f} s (closed form), "

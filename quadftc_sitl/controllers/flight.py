@@ -6,14 +6,23 @@ paper's):
     U_T = m (g + k_p (z_d - z) - k_d z') / (cos φ cos θ)
 with the tilt compensation clamped at cos φ cos θ >= 0.5. The torques and U_T go through the
 inverse mixer of Eq. 7 (from the controller's vehicle model) and are saturated to the motor range.
+
+One step is three compiled calls, in this order, both here (the SITL controller process) and in
+the in-process flight loop (``closedloop.py``): ``reference_into``, the law's ``step``,
+:func:`flight_output`.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
-from ..core.vehicle import Mixer, Vehicle
-from ..core.wire import Observation
+import numpy as np
+
+from ..core.jit import njit
+from ..core.reference import reference_into
+from ..core.vehicle import Mixer, Vehicle, mix_into, saturate_into
+from ..core.wire import N_OBS, O_PHI, O_PSI, O_THETA, O_VZ, O_Z, Observation
 from .base import AttitudeLaw, wrap_pi
 
 
@@ -24,8 +33,43 @@ class AltitudeHold:
 
     def thrust(self, mass: float, g: float, z_ref: float, z: float, vz: float,
                phi: float, theta: float) -> float:
-        tilt = max(math.cos(phi) * math.cos(theta), 0.5)
-        return mass * (g + self.kp * (z_ref - z) - self.kd * vz) / tilt
+        return altitude_thrust(float(mass), float(g), self.kp, self.kd, float(z_ref), float(z),
+                               float(vz), float(phi), float(theta))
+
+
+@njit
+def altitude_thrust(mass, g, kp, kd, z_ref, z, vz, phi, theta):
+    """U_T of the altitude hold, tilt-compensated (clamped at cos φ cos θ >= 0.5)."""
+    tilt = max(math.cos(phi) * math.cos(theta), 0.5)
+    return mass * (g + kp * (z_ref - z) - kd * vz) / tilt
+
+
+class ControllerConst(NamedTuple):
+    """The controller's vehicle model and altitude hold, as :func:`flight_output` reads them."""
+    A_inv: np.ndarray
+    u_min: float
+    u_max: float
+    mass_kg: float
+    gravity_m_s2: float
+    kp: float
+    kd: float
+    z_ref: float
+
+
+@njit
+def flight_output(c, obs, ref, tau, wrench, u, err):
+    """Altitude hold, Eq. 7 inverse, saturation; the tracking error (yaw wrapped at ±π).
+    Writes ``u`` (motor commands) and ``err``; returns U_T."""
+    ut = altitude_thrust(c.mass_kg, c.gravity_m_s2, c.kp, c.kd, c.z_ref, obs[O_Z], obs[O_VZ],
+                         obs[O_PHI], obs[O_THETA])
+    wrench[0] = ut
+    wrench[1], wrench[2], wrench[3] = tau[0], tau[1], tau[2]
+    mix_into(c.A_inv, wrench, u)
+    saturate_into(u, c.u_min, c.u_max, u)
+    err[0] = obs[O_PHI] - ref[0]
+    err[1] = obs[O_THETA] - ref[1]
+    err[2] = wrap_pi(obs[O_PSI] - ref[2])
+    return ut
 
 
 @dataclass
@@ -46,22 +90,56 @@ class FlightController:
         self.law = law
         self.vehicle = vehicle
         self.mixer = Mixer(vehicle)
-        self.reference = reference
         self.altitude = altitude or AltitudeHold()
+        self.reference = reference
         self.last: Step | None = None
+        self.obs = np.zeros(N_OBS)
+        self._ref = np.zeros(9)
+        self._tau = np.zeros(3)
+        self._wrench = np.zeros(4)
+        self.u = np.zeros(4)
+        self._err = np.zeros(3)
+
+    @property
+    def reference(self):
+        return self._reference
+
+    @reference.setter
+    def reference(self, ref) -> None:
+        self._reference = ref
+        self.ref_offsets, self.ref_sines = ref.arrays()
+        m, v, a = self.mixer, self.vehicle, self.altitude
+        self.const = ControllerConst(m.A_inv, m.u_min, m.u_max, float(v.mass_kg),
+                                     float(v.gravity_m_s2), float(a.kp), float(a.kd),
+                                     float(ref.altitude_m))
 
     def reset(self) -> None:
         self.law.reset()
         self.last = None
 
     def update(self, obs: Observation) -> tuple[float, float, float, float]:
-        xd, xd_dot, xd_ddot = self.reference.at(obs.t_s)
-        tau = self.law.update(obs.t_s, obs.attitude, obs.rates, xd, xd_dot, xd_ddot)
-        v = self.vehicle
-        ut = self.altitude.thrust(v.mass_kg, v.gravity_m_s2, self.reference.altitude_m,
-                                  obs.altitude_m, obs.climb_m_s, obs.attitude[0], obs.attitude[1])
-        u = self.mixer.saturate(self.mixer.inverse((ut, *tau)))
-        att = obs.attitude
-        err = (att[0] - xd[0], att[1] - xd[1], wrap_pi(att[2] - xd[2]))  # yaw wraps at ±π
-        self.last = Step(u, tau, ut, xd, err)
+        o = self.obs
+        o[0] = obs.t_s
+        o[1:4] = obs.attitude
+        o[4:7] = obs.rates
+        o[7], o[8] = obs.altitude_m, obs.climb_m_s
+        return self.update_array()
+
+    def update_array(self) -> tuple[float, float, float, float]:
+        """One step from ``self.obs`` (filled by the caller, core.wire O_* layout)."""
+        obs, ref, tau = self.obs, self._ref, self._tau
+        reference_into(self.ref_offsets, self.ref_sines, obs[0], ref)
+        law = self.law
+        if law.compiled:
+            law.step_arrays(obs, ref, tau)
+        else:   # a plain-Python law (bring your own): same inputs, torques checked here
+            r = ref.tolist()
+            o = obs.tolist()
+            t = law.update(o[0], tuple(o[1:4]), tuple(o[4:7]), tuple(r[0:3]), tuple(r[3:6]),
+                           tuple(r[6:9]))
+            tau[:] = law._clip(t)
+        ut = flight_output(self.const, obs, ref, tau, self._wrench, self.u, self._err)
+        u = tuple(self.u.tolist())
+        r = ref.tolist()
+        self.last = Step(u, tuple(tau.tolist()), ut, tuple(r[0:3]), tuple(self._err.tolist()))
         return u

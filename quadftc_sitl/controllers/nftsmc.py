@@ -1,23 +1,32 @@
 """The paper's laws: ANFTSMC (Section 3.1, Eqs. 18-21) and NN-ANFTSMC (Section 3.2, Eqs. 24-27).
 
-Per axis (READING.md restores the signs):
+Per axis (signs restored in docs/derivations.md, "Signs of the laws"):
     z1 = X1 - Xd,  z2 = X2 - Xd' + c1 z1,  z1' = z2 - c1 z1                 (Eqs. 11-13)
     s  = z1 + λ1 sig(z1)^α + λ2 sig(z2)^(p/l)                               (Eq. 14)
     M  = z1' + λ1 α |z1|^(α-1) z1',   H = λ2 (p/l) |z2|^(p/l-1)             (Eq. 16)
 
-Singularity (READING.md): M/H holds |z2|^(1 - p/l), unbounded as z2 -> 0 with z1 != 0. We divide
-by H evaluated at max(|z2|, z2_floor) instead of |z2| (``z2_floor`` is a gain, default 1e-3
-rad/s), so |M/H| <= |M| / (λ2 (p/l) z2_floor^(p/l-1)); the torque is then clipped to what the
-rotors can make. The adaptive laws use the true H, so they freeze at z2 = 0, as the law says.
+Singularity (docs/derivations.md, "The singularity of M/H"): M/H holds |z2|^(1 - p/l), unbounded
+as z2 -> 0 with z1 != 0. We divide by H evaluated at max(|z2|, z2_floor) instead of |z2|
+(``z2_floor`` is a gain, default 1e-3 rad/s), so |M/H| <= |M| / (λ2 (p/l) z2_floor^(p/l-1)); the
+torque is then clipped to what the rotors can make. The adaptive laws use the true H, so they
+freeze at z2 = 0, as the law says.
 
 sign(s) is used as written unless ``boundary`` > 0, which replaces it with sat(s / boundary).
+
+Compiled: each law's ``*_step`` and ``*_internals`` are numba functions over the law's state
+array (named slices below) and its gains named tuple; the classes are the Python shells.
 """
 from __future__ import annotations
 
 import math
-from operator import mul
+from typing import NamedTuple
 
-from .base import AttitudeLaw, Gain, sig, switch, wrap_pi
+import numpy as np
+
+from ..core.jit import njit
+from ..core.wire import O_DPHI, O_PHI
+from .base import AttitudeLaw, Gain, clip_torques, model_f, sig, switch, wrap_pi
+from .closedloop import closed_loop
 
 _SURFACE_GAINS = {
     "lambda1": Gain(1.0, 0.0, 1e3, "λ1, weight of sig(z1)^α in s (Eq. 14)"),
@@ -32,9 +41,137 @@ _SURFACE_GAINS = {
     "theta": Gain(1e-4, 0.0, 1e9, "ϑ, adaptation gain of η̂ (paper: 0.0001)"),
 }
 
+# state array slices (per axis k: base + k)
+S, ETA, H_HAT, W = 0, 3, 6, 9
+
+
+class ANFTSMCGains(NamedTuple):
+    lambda1: float
+    lambda2: float
+    alpha: float
+    r: float            # p / l
+    c1: float
+    z2_floor: float
+    boundary: float
+    theta: float
+
+
+class NNANFTSMCGains(NamedTuple):
+    lambda1: float
+    lambda2: float
+    alpha: float
+    r: float            # p / l
+    c1: float
+    z2_floor: float
+    boundary: float
+    theta: float
+    mu1: float
+    mu2: float
+    inv2s2: float       # 1 / (2 σ²)
+    centres: np.ndarray  # (nodes,) RBF centres c_j (the same in both inputs)
+    h_min_ratio: float
+    h_max_ratio: float
+
+
+@njit
+def surface(g, k, x1, x2, xd, xd_dot):
+    """Eqs. 11-16 on axis k: (z1, z2, z1', s, M, H, M/H with the floored H)."""
+    c1, l1, l2, a, r = g.c1, g.lambda1, g.lambda2, g.alpha, g.r
+    e = x1 - xd
+    z1 = wrap_pi(e) if k == 2 else e
+    z2 = x2 - xd_dot + c1 * z1
+    z1d = z2 - c1 * z1
+    az1, az2 = abs(z1), abs(z2)
+    s = z1 + l1 * sig(z1, a) + l2 * sig(z2, r)
+    m = z1d + l1 * a * (az1 ** (a - 1)) * z1d
+    h = l2 * r * az2 ** (r - 1)
+    h_div = l2 * r * (az2 if az2 > g.z2_floor else g.z2_floor) ** (r - 1)
+    return z1, z2, z1d, s, m, h, m / h_div
+
+
+@njit
+def anftsmc_step(g, model, dt, lim, st, obs, ref, tau):
+    """Eqs. 18, 21 (γ = 1): u = -I (M/H + f - Xd'' + c1 z1' + η̂ sign(s)),  η̂' = ϑ H |s|."""
+    f = model_f(model, obs[O_DPHI], obs[O_DPHI + 1], obs[O_DPHI + 2])
+    for k in range(3):
+        z1, z2, z1d, s, m, h, mh = surface(g, k, obs[O_PHI + k], obs[O_DPHI + k], ref[k],
+                                           ref[3 + k])
+        eta = st[ETA + k]
+        tau[k] = -model.inertia[k] * (mh + f[k] - ref[6 + k] + g.c1 * z1d
+                                      + eta * switch(s, g.boundary))
+        st[ETA + k] = eta + dt * g.theta * h * abs(s)
+        st[S + k] = s
+    clip_torques(tau, lim)
+
+
+@njit
+def anftsmc_internals(g, st, out):
+    for k in range(3):
+        out[0, k] = st[S + k]
+        out[1, k] = st[ETA + k]
+
+
+@njit
+def nn_anftsmc_step(g, model, dt, lim, st, obs, ref, tau):
+    """Eqs. 24-27:
+        Φ = M/H + ŴᵀV + η̂ sign(s) - Xd'' + c1 z1',   u = -ĥ Φ
+        Ŵ' = μ1 H s V,   ĥ' = μ2 H s Φ (projected on [h_min, h_max]),   η̂' = ϑ H |s|
+    V(x) of Eq. 3, v_j = exp(-|x - c_j|² / (2 σ²)), x = (z1_k, z2_k)."""
+    n = g.centres.shape[0]
+    for k in range(3):
+        z1, z2, z1d, s, m, h, mh = surface(g, k, obs[O_PHI + k], obs[O_DPHI + k], ref[k],
+                                           ref[3 + k])
+        w0 = W + k * n
+        eta = st[ETA + k]
+        wv = 0.0
+        for j in range(n):
+            c = g.centres[j]
+            wv += st[w0 + j] * math.exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * g.inv2s2)
+        phi = mh + wv + eta * switch(s, g.boundary) - ref[6 + k] + g.c1 * z1d
+        hh = st[H_HAT + k]
+        tau[k] = -hh * phi
+        hs = h * s
+        a = dt * g.mu1 * hs
+        for j in range(n):
+            c = g.centres[j]
+            st[w0 + j] += a * math.exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * g.inv2s2)
+        hh += dt * g.mu2 * hs * phi
+        # projection of ĥ (docs/derivations.md, "Projection of ĥ")
+        lo, hi = g.h_min_ratio * model.inertia[k], g.h_max_ratio * model.inertia[k]
+        st[H_HAT + k] = lo if hh < lo else hi if hh > hi else hh
+        st[ETA + k] = eta + dt * g.theta * h * abs(s)
+        st[S + k] = s
+    clip_torques(tau, lim)
+
+
+@njit
+def nn_anftsmc_internals(g, st, out):
+    n = g.centres.shape[0]
+    for k in range(3):
+        out[0, k] = st[S + k]
+        out[1, k] = st[ETA + k]
+        out[2, k] = st[H_HAT + k]
+        acc = 0.0
+        for j in range(n):
+            w = st[W + k * n + j]
+            acc += w * w
+        out[3, k] = math.sqrt(acc)
+
+
+# whole flights in one compiled loop (controllers/closedloop.py), one per law so numba caches it
+@njit
+def anftsmc_fly(law, ctl, plant, events, k0, k1, out):
+    return closed_loop(anftsmc_step, anftsmc_internals, law, ctl, plant, events, k0, k1, out)
+
+
+@njit
+def nn_anftsmc_fly(law, ctl, plant, events, k0, k1, out):
+    return closed_loop(nn_anftsmc_step, nn_anftsmc_internals, law, ctl, plant, events, k0, k1,
+                       out)
+
 
 class _NFTSMBase(AttitudeLaw):
-    """Shared surface, M and H of Eqs. 11-16."""
+    """Shared surface gains and their constraint (1 < p/l < 2, α > p/l)."""
 
     def _gains_changed(self) -> None:
         g = self.gains
@@ -43,22 +180,21 @@ class _NFTSMBase(AttitudeLaw):
             raise ValueError(f"{self.name}: need 1 < p/l < 2 and α > p/l "
                              f"(p/l = {r:g}, α = {g['alpha']:g})")
         self._r = r
-        self._c1, self._l1, self._l2 = g["c1"], g["lambda1"], g["lambda2"]
-        self._alpha, self._z2_floor = g["alpha"], g["z2_floor"]
+        super()._gains_changed()
 
-    def _surface(self, k, x1, x2, xd, xd_dot):
-        # gains are read from attributes bound in _gains_changed: this runs 3x per step
-        c1, l1, l2, a, r = self._c1, self._l1, self._l2, self._alpha, self._r
-        e = x1 - xd
-        z1 = wrap_pi(e) if k == 2 else e
-        z2 = x2 - xd_dot + c1 * z1
-        z1d = z2 - c1 * z1
-        az1, az2 = abs(z1), abs(z2)
-        s = z1 + l1 * sig(z1, a) + l2 * sig(z2, r)
-        m = z1d + l1 * a * (az1 ** (a - 1)) * z1d
-        h = l2 * r * az2 ** (r - 1)
-        h_div = l2 * r * (az2 if az2 > self._z2_floor else self._z2_floor) ** (r - 1)
-        return z1, z2, z1d, s, m, h, m / h_div
+    def _surface_gains(self) -> dict:
+        g = self.gains
+        return dict(lambda1=g["lambda1"], lambda2=g["lambda2"], alpha=g["alpha"], r=self._r,
+                    c1=g["c1"], z2_floor=g["z2_floor"], boundary=g["boundary"],
+                    theta=g["theta"])
+
+    @property
+    def s(self) -> list[float]:
+        return self.state[S:S + 3].tolist()
+
+    @property
+    def eta(self) -> list[float]:
+        return self.state[ETA:ETA + 3].tolist()
 
 
 class ANFTSMC(_NFTSMBase):
@@ -67,29 +203,20 @@ class ANFTSMC(_NFTSMBase):
     """
     name = "anftsmc"
     title = "ANFTSMC"
+    param_prefix = "ANF"
     GAINS = dict(_SURFACE_GAINS)
     INTERNALS = ("s", "eta_hat")
+    step = staticmethod(anftsmc_step)
+    internals_into = staticmethod(anftsmc_internals)
+    fly = staticmethod(anftsmc_fly)
 
-    def reset(self) -> None:
-        self.eta = [self.gains["eta0"]] * 3
-        self.s = [0.0] * 3
+    def make_gains(self) -> ANFTSMCGains:
+        return ANFTSMCGains(**self._surface_gains())
 
-    def update(self, t, x1, x2, xd, xd_dot, xd_ddot):
-        g = self.gains
-        f = self.model.f(x2)
-        inertia = self.model.inertia
-        c1, th, bl, dt = g["c1"], g["theta"], g["boundary"], self.dt
-        u = [0.0, 0.0, 0.0]
-        for k in range(3):
-            z1, z2, z1d, s, m, h, mh = self._surface(k, x1[k], x2[k], xd[k], xd_dot[k])
-            eta = self.eta[k]
-            u[k] = -inertia[k] * (mh + f[k] - xd_ddot[k] + c1 * z1d + eta * switch(s, bl))
-            self.eta[k] = eta + dt * th * h * abs(s)
-            self.s[k] = s
-        return self._clip(u)
-
-    def internals(self):
-        return {"s": tuple(self.s), "eta_hat": tuple(self.eta)}
+    def initial_state(self) -> np.ndarray:
+        st = np.zeros(6)
+        st[ETA:ETA + 3] = self.gains["eta0"]
+        return st
 
 
 class NNANFTSMC(_NFTSMBase):
@@ -97,12 +224,14 @@ class NNANFTSMC(_NFTSMBase):
         Φ = M/H + ŴᵀV + η̂ sign(s) - Xd'' + c1 z1'                       (Eq. 24)
         u = -ĥ Φ;   Ŵ' = μ1 H s V;   ĥ' = μ2 H s Φ;   η̂' = ϑ H |s|       (Eqs. 24-27)
     ĥ estimates h = 1/(g γ) = I/γ and is kept in [h_min_ratio I, h_max_ratio I] by projection
-    (READING.md: ĥ' is sign-indefinite). Ŵᵀ V(x) estimates f with Gaussian RBFs (Eq. 3),
-    v_j = exp(-|x - c_j|² / (2 σ²)), input x = (z1_k, z2_k) of the axis, centres c_j spread
-    evenly over [centre_lo, centre_hi] in every input (the paper: all c_j = 0.5, σ = 7.5).
+    (docs/derivations.md, "Projection of ĥ": ĥ' is sign-indefinite). Ŵᵀ V(x) estimates f with
+    Gaussian RBFs (Eq. 3), v_j = exp(-|x - c_j|² / (2 σ²)), input x = (z1_k, z2_k) of the axis,
+    centres c_j spread evenly over [centre_lo, centre_hi] in every input (the paper: all
+    c_j = 0.5, σ = 7.5).
     """
     name = "nn_anftsmc"
     title = "NN-ANFTSMC"
+    param_prefix = "NN"
     GAINS = dict(_SURFACE_GAINS)
     GAINS.update({
         "mu1": Gain(0.01, 0.0, 1e9, "μ1, adaptation gain of Ŵ (paper: 0.01)"),
@@ -115,56 +244,42 @@ class NNANFTSMC(_NFTSMBase):
         "h_max_ratio": Gain(20.0, 1.0, 1e4, "projection: ĥ <= this × I"),
     })
     INTERNALS = ("s", "eta_hat", "h_hat", "w_norm")
+    step = staticmethod(nn_anftsmc_step)
+    internals_into = staticmethod(nn_anftsmc_internals)
+    fly = staticmethod(nn_anftsmc_fly)
+
+    def make_gains(self) -> NNANFTSMCGains:
+        g = self.gains
+        n = int(round(g["nodes"]))
+        lo, hi = g["centre_lo"], g["centre_hi"]
+        centres = [lo + (hi - lo) * j / (n - 1) for j in range(n)] if n > 1 else [lo]
+        self._centres = centres
+        return NNANFTSMCGains(**self._surface_gains(), mu1=g["mu1"], mu2=g["mu2"],
+                              inv2s2=1.0 / (2.0 * g["sigma"] ** 2),
+                              centres=np.array(centres, dtype=np.float64),
+                              h_min_ratio=g["h_min_ratio"], h_max_ratio=g["h_max_ratio"])
 
     def _gains_changed(self) -> None:
         super()._gains_changed()
-        n = int(round(self.gains["nodes"]))
-        lo, hi = self.gains["centre_lo"], self.gains["centre_hi"]
-        self._centres = [lo + (hi - lo) * j / (n - 1) for j in range(n)] if n > 1 else [lo]
-        self._inv2s2 = 1.0 / (2.0 * self.gains["sigma"] ** 2)
-        if hasattr(self, "w") and len(self.w[0]) != n:
+        if hasattr(self, "state") and len(self.state) != W + 3 * len(self._centres):
             self.reset()  # a new network size starts from zero weights
 
-    def reset(self) -> None:
-        n = len(self._centres)
-        self.w = [[0.0] * n for _ in range(3)]
-        self.h_hat = list(self.model.inertia)
-        self.eta = [self.gains["eta0"]] * 3
-        self.s = [0.0] * 3
+    def initial_state(self) -> np.ndarray:
+        st = np.zeros(W + 3 * len(self._centres))
+        st[H_HAT:H_HAT + 3] = self.model.inertia
+        st[ETA:ETA + 3] = self.gains["eta0"]
+        return st
 
     def basis(self, x) -> list[float]:
         """V(x) of Eq. 3 for input vector ``x``."""
-        k = self._inv2s2
+        k = self.g.inv2s2
         return [math.exp(-sum((xi - c) ** 2 for xi in x) * k) for c in self._centres]
 
-    def update(self, t, x1, x2, xd, xd_dot, xd_ddot):
-        g = self.gains
-        c1, bl, dt = g["c1"], g["boundary"], self.dt
-        mu1, mu2, th = g["mu1"], g["mu2"], g["theta"]
-        lo_r, hi_r = g["h_min_ratio"], g["h_max_ratio"]
-        inertia = self.model.inertia
-        centres, inv2s2, exp = self._centres, self._inv2s2, math.exp
-        u = [0.0, 0.0, 0.0]
-        for k in range(3):
-            z1, z2, z1d, s, m, h, mh = self._surface(k, x1[k], x2[k], xd[k], xd_dot[k])
-            # V(x) of Eq. 3 with x = (z1, z2), written out: the same sums as basis()
-            v = [exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * inv2s2) for c in centres]
-            w = self.w[k]
-            eta = self.eta[k]
-            phi = mh + sum(map(mul, w, v)) + eta * switch(s, bl) \
-                - xd_ddot[k] + c1 * z1d
-            hh = self.h_hat[k]
-            u[k] = -hh * phi
-            hs = h * s
-            a = dt * mu1 * hs
-            self.w[k] = [wi + a * vi for wi, vi in zip(w, v)]
-            hh += dt * mu2 * hs * phi
-            lo, hi = lo_r * inertia[k], hi_r * inertia[k]
-            self.h_hat[k] = lo if hh < lo else hi if hh > hi else hh
-            self.eta[k] = eta + dt * th * h * abs(s)
-            self.s[k] = s
-        return self._clip(u)
+    @property
+    def w(self) -> list[list[float]]:
+        n = len(self._centres)
+        return [self.state[W + k * n:W + (k + 1) * n].tolist() for k in range(3)]
 
-    def internals(self):
-        return {"s": tuple(self.s), "eta_hat": tuple(self.eta), "h_hat": tuple(self.h_hat),
-                "w_norm": tuple(math.sqrt(sum(x * x for x in w)) for w in self.w)}
+    @property
+    def h_hat(self) -> list[float]:
+        return self.state[H_HAT:H_HAT + 3].tolist()

@@ -1,13 +1,19 @@
 """Faults and uncertainty in the plant, never shown to the controller (passive FTC).
 
 Per-motor loss of effectiveness ``loss_i`` in [0, 1] (0 healthy, 1 motor off): the rotor produces
-``(1 - loss_i) u_i`` of what it is commanded (READING.md, "Plant"). Disturbances are the
-angular accelerations d_k of Eq. 10 (Eq. 8's ζ4..ζ6), constant or sinusoidal.
+``(1 - loss_i) u_i`` of what it is commanded (docs/derivations.md, "Plant and frames").
+Disturbances are the angular accelerations d_k of Eq. 10 (Eq. 8's ζ4..ζ6), constant or
+sinusoidal. The per-step parts (:func:`apply_loss_into`, :func:`zeta_into`) are compiled.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from .jit import njit
 
 
 class FaultValueError(ValueError):
@@ -25,28 +31,46 @@ def check_fault(motor: int, loss: float) -> None:
         raise FaultValueError(f"loss must be a number in [0, 1], got {loss!r}")
 
 
+@njit
+def apply_loss_into(u, loss, out):
+    """What the rotors really make of the (already saturated) commands: (1 - loss_i) u_i."""
+    for i in range(u.shape[0]):
+        out[i] = u[i] * (1.0 - loss[i])
+
+
+@njit
+def set_loss(loss, motor, value):
+    """Motor ``motor`` (1-based; 0 = every motor) to ``value`` (checked by the caller)."""
+    if motor == 0:
+        for i in range(loss.shape[0]):
+            loss[i] = value
+    else:
+        loss[motor - 1] = value
+
+
 class FaultState:
-    """The current loss of effectiveness of each motor."""
+    """The current loss of effectiveness of each motor (``loss``: a float64 array the plant's
+    compiled step reads)."""
 
     def __init__(self, n: int = N_MOTORS):
-        self.loss = [0.0] * n
+        self.loss = np.zeros(n)
 
     def set(self, motor: int, loss: float) -> None:
         """Set motor ``motor`` (1-based; 0 = every motor) to ``loss``; 0 clears it."""
         check_fault(motor, loss)
-        targets = range(len(self.loss)) if motor == 0 else (motor - 1,)
-        for i in targets:
-            self.loss[i] = float(loss)
+        set_loss(self.loss, motor, float(loss))
 
     def clear(self, motor: int = 0) -> None:
         self.set(motor, 0.0)
 
     def apply(self, u) -> list[float]:
         """What the rotors really make of the (already saturated) commands ``u``."""
-        return [ui * (1.0 - li) for ui, li in zip(u, self.loss)]
+        out = np.empty(len(self.loss))
+        apply_loss_into(np.asarray(u, dtype=np.float64), self.loss, out)
+        return out.tolist()
 
     def snapshot(self) -> tuple[float, ...]:
-        return tuple(self.loss)
+        return tuple(self.loss.tolist())
 
 
 @dataclass(frozen=True)
@@ -90,6 +114,23 @@ class FaultSchedule:
         return out
 
 
+class DisturbanceConst(NamedTuple):
+    """:class:`Disturbance` as the compiled :func:`zeta_into` reads it."""
+    offset_rad_s2: tuple[float, float, float]
+    amplitude_rad_s2: tuple[float, float, float]
+    frequency_hz: float
+    phase_rad: tuple[float, float, float]
+
+
+@njit
+def zeta_into(d, t_s, out):
+    """ζ1..ζ6 of Eq. 8 at ``t_s``: translational terms zero, ζ4..ζ6 = d_k(t) of Eq. 10."""
+    w = 2 * math.pi * d.frequency_hz * t_s
+    out[0] = out[1] = out[2] = 0.0
+    for k in range(3):
+        out[3 + k] = d.offset_rad_s2[k] + d.amplitude_rad_s2[k] * math.sin(w + d.phase_rad[k])
+
+
 @dataclass(frozen=True)
 class Disturbance:
     """d_k(t) = offset_k + amplitude_k sin(2π f t + phase_k), in rad/s² on roll, pitch, yaw."""
@@ -97,15 +138,14 @@ class Disturbance:
     amplitude_rad_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     frequency_hz: float = 0.0
     phase_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    _zero: tuple = field(default=(0.0,) * 6, repr=False, compare=False)
+
+    def const(self) -> DisturbanceConst:
+        f3 = lambda v: tuple(float(x) for x in v)  # noqa: E731
+        return DisturbanceConst(f3(self.offset_rad_s2), f3(self.amplitude_rad_s2),
+                                float(self.frequency_hz), f3(self.phase_rad))
 
     def zeta(self, t_s: float) -> tuple[float, ...]:
         """ζ1..ζ6 of Eq. 8 (translational terms zero)."""
-        if not any(self.amplitude_rad_s2):
-            if not any(self.offset_rad_s2):
-                return self._zero
-            return (0.0, 0.0, 0.0) + tuple(self.offset_rad_s2)
-        w = 2 * math.pi * self.frequency_hz * t_s
-        return (0.0, 0.0, 0.0) + tuple(o + a * math.sin(w + ph) for o, a, ph in
-                                       zip(self.offset_rad_s2, self.amplitude_rad_s2,
-                                           self.phase_rad))
+        out = np.empty(6)
+        zeta_into(self.const(), float(t_s), out)
+        return tuple(out.tolist())

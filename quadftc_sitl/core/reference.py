@@ -1,11 +1,42 @@
 """The desired attitude X_d(t) with its first two derivatives (needed by every law: X_d', X_d'').
 
 Each axis is a sum of sines, ``offset + Σ A sin(2π f t + phase)``, so the derivatives are exact.
+For the compiled steps a reference is two arrays (:meth:`arrays`): the three offsets, and one row
+(axis, amplitude, frequency, phase) per sine; :func:`reference_into` evaluates them.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
+
+from .jit import njit
+
+
+@njit
+def reference_into(offsets, sines, t, out):
+    """out = (Xd, Xd', Xd'') at ``t``: out[k], out[3 + k], out[6 + k] for axis k."""
+    for k in range(3):
+        out[k] = offsets[k]
+        out[3 + k] = 0.0
+        out[6 + k] = 0.0
+    for i in range(sines.shape[0]):
+        k = int(sines[i, 0])
+        amp, w = sines[i, 1], 2 * math.pi * sines[i, 2]
+        a = w * t + sines[i, 3]
+        sa, ca = math.sin(a), math.cos(a)
+        out[k] += amp * sa
+        out[3 + k] += amp * w * ca
+        out[6 + k] -= amp * w * w * sa
+
+
+def _at(ref, t: float):
+    out = np.empty(9)
+    offsets, sines = ref.arrays()
+    reference_into(offsets, sines, float(t), out)
+    o = out.tolist()
+    return tuple(o[0:3]), tuple(o[3:6]), tuple(o[6:9])
 
 
 @dataclass(frozen=True)
@@ -21,15 +52,9 @@ class AxisReference:
     sines: tuple[Sine, ...] = ()
 
     def at(self, t: float) -> tuple[float, float, float]:
-        x, dx, ddx = self.offset_rad, 0.0, 0.0
-        for s in self.sines:
-            w = 2 * math.pi * s.frequency_hz
-            a = w * t + s.phase_rad
-            sa, ca = math.sin(a), math.cos(a)
-            x += s.amplitude_rad * sa
-            dx += s.amplitude_rad * w * ca
-            ddx -= s.amplitude_rad * w * w * sa
-        return x, dx, ddx
+        r = AttitudeReference(self, AxisReference(), AxisReference())
+        x, dx, ddx = _at(r, t)
+        return x[0], dx[0], ddx[0]
 
 
 @dataclass(frozen=True)
@@ -40,10 +65,17 @@ class AttitudeReference:
     yaw: AxisReference
     altitude_m: float = 0.0
 
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        axes = (self.roll, self.pitch, self.yaw)
+        offsets = np.array([float(a.offset_rad) for a in axes])
+        rows = [(k, s.amplitude_rad, s.frequency_hz, s.phase_rad)
+                for k, a in enumerate(axes) for s in a.sines]
+        sines = np.array(rows, dtype=np.float64).reshape(len(rows), 4)
+        return offsets, sines
+
     def at(self, t: float):
         """((φd, θd, ψd), (φd', θd', ψd'), (φd'', θd'', ψd''))."""
-        r, p, y = self.roll.at(t), self.pitch.at(t), self.yaw.at(t)
-        return (r[0], p[0], y[0]), (r[1], p[1], y[1]), (r[2], p[2], y[2])
+        return _at(self, t)
 
 
 class HoldReference:
@@ -53,5 +85,8 @@ class HoldReference:
         self.attitude = tuple(float(a) for a in attitude)
         self.altitude_m = altitude_m
 
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.attitude), np.zeros((0, 4))
+
     def at(self, t: float):
-        return self.attitude, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        return _at(self, t)

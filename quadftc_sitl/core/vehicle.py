@@ -5,16 +5,20 @@ A rotor at (x_i, y_i) with thrust ``K_th u_i`` along +z gives roll torque ``y_i 
 pitch torque ``-x_i K_th u_i`` (r × F); a rotor spinning clockwise seen from above pushes the
 body counter-clockwise, so its yaw torque is ``+K_d u_i`` (and ``-K_d u_i`` for counter-clockwise).
 The 4×4 mixer ``[U_T, U_φ, U_θ, U_ψ] = A u`` (Eq. 7) and its inverse both come from that one
-description, never typed in twice.
+description, never typed in twice. Reading a vehicle file is not the core's business: see
+``quadftc_sitl/vehicle_file.py``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
-from ..config import ConfigError, load_toml
+from .jit import njit
+
+
+class SingularMixerError(ValueError):
+    """A motor geometry whose mixer (Eq. 7) cannot be inverted."""
 
 
 @dataclass(frozen=True)
@@ -61,81 +65,62 @@ class Vehicle:
         return replace(self, inertia_kg_m2=(i1 * scale, i2 * scale, i3 * scale))
 
 
+@njit
+def mix_into(a, v, out):
+    """out = a v for a 4×4 matrix: Eq. 7 forward (a = A, v = u) or inverse (a = A⁻¹, v = wrench)."""
+    for i in range(4):
+        acc = a[i, 0] * v[0]
+        for j in range(1, 4):
+            acc += a[i, j] * v[j]
+        out[i] = acc
+
+
+@njit
+def saturate_into(u, lo, hi, out):
+    """Each motor command clamped to the motor range [lo, hi]."""
+    for i in range(u.shape[0]):
+        v = u[i]
+        out[i] = lo if v < lo else hi if v > hi else v
+
+
 class Mixer:
-    """Eq. 7 and its inverse as plain-float code (this runs every step, at 1 kHz)."""
+    """Eq. 7 and its inverse (``A``, ``A_inv`` as float64 arrays for the compiled steps)."""
 
     def __init__(self, vehicle: Vehicle):
         a = vehicle.mixer_matrix()
         if abs(np.linalg.det(a)) < 1e-12:
-            raise ConfigError(f"vehicle {vehicle.name}: motor geometry gives a singular mixer")
-        self.A = tuple(tuple(float(v) for v in row) for row in a)
-        self.A_inv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(a))
-        self.u_min, self.u_max = vehicle.u_min, vehicle.u_max
+            raise SingularMixerError(
+                f"vehicle {vehicle.name}: motor geometry gives a singular mixer")
+        self.A = np.ascontiguousarray(a, dtype=np.float64)
+        self.A_inv = np.ascontiguousarray(np.linalg.inv(a), dtype=np.float64)
+        self.u_min, self.u_max = float(vehicle.u_min), float(vehicle.u_max)
         # Largest torque magnitude each axis can make inside the motor range: a bound on commands.
         span = self.u_max - self.u_min
-        self.torque_limit = tuple(sum(abs(c) for c in self.A[k]) * span / 2 for k in (1, 2, 3))
+        self.torque_limit = tuple(float(np.abs(self.A[k]).sum()) * span / 2 for k in (1, 2, 3))
+
+    def _mix(self, a, v) -> tuple[float, float, float, float]:
+        out = np.empty(4)
+        mix_into(a, np.asarray(v, dtype=np.float64), out)
+        return tuple(out.tolist())
 
     def forward(self, u) -> tuple[float, float, float, float]:
         """Motor commands u_1..u_4 -> (U_T, U_φ, U_θ, U_ψ)."""
-        u1, u2, u3, u4 = u
-        (a, b, c, d), (e, f, g, h), (i, j, k, l), (m, n, o, p) = self.A
-        return (a * u1 + b * u2 + c * u3 + d * u4, e * u1 + f * u2 + g * u3 + h * u4,
-                i * u1 + j * u2 + k * u3 + l * u4, m * u1 + n * u2 + o * u3 + p * u4)
+        return self._mix(self.A, u)
 
     def inverse(self, wrench) -> tuple[float, float, float, float]:
         """(U_T, U_φ, U_θ, U_ψ) -> motor commands u_1..u_4, not yet saturated."""
-        w1, w2, w3, w4 = wrench
-        (a, b, c, d), (e, f, g, h), (i, j, k, l), (m, n, o, p) = self.A_inv
-        return (a * w1 + b * w2 + c * w3 + d * w4, e * w1 + f * w2 + g * w3 + h * w4,
-                i * w1 + j * w2 + k * w3 + l * w4, m * w1 + n * w2 + o * w3 + p * w4)
+        return self._mix(self.A_inv, wrench)
 
-    def saturate(self, u) -> tuple[float, float, float, float]:
-        lo, hi = self.u_min, self.u_max
-        return tuple(lo if v < lo else hi if v > hi else v for v in u)
+    def saturate(self, u) -> tuple[float, ...]:
+        out = np.empty(len(u))
+        saturate_into(np.asarray(u, dtype=np.float64), self.u_min, self.u_max, out)
+        return tuple(out.tolist())
 
 
-def load_vehicle(path: str | Path) -> Vehicle:
-    """Read and validate a vehicle TOML file (see ``vehicles/nguyen2020.toml``)."""
-    t, text = load_toml(path)
-    name = t.string("name")
-    mass = t.table("mass")
-    inertia = t.table("inertia")
-    rotor = t.table("rotor")
-    drag = t.table("drag")
-    v = dict(
-        name=name,
-        mass_kg=mass.number("mass_kg", lo=0, lo_open=True),
-        gravity_m_s2=mass.number("gravity_m_s2", 9.81, lo=0, lo_open=True),
-        inertia_kg_m2=(inertia.number("ixx_kg_m2", lo=0, lo_open=True),
-                       inertia.number("iyy_kg_m2", lo=0, lo_open=True),
-                       inertia.number("izz_kg_m2", lo=0, lo_open=True)),
-        rotor_inertia_kg_m2=inertia.number("rotor_inertia_kg_m2", 0.0, lo=0),
-        arm_length_m=rotor.number("arm_length_m", lo=0, lo_open=True),
-        thrust_coefficient=rotor.number("thrust_coefficient", lo=0, lo_open=True),
-        drag_coefficient=rotor.number("drag_coefficient", lo=0, lo_open=True),
-        u_min=rotor.number("u_min", 0.0, lo=0),
-        u_max=rotor.number("u_max", lo=0, lo_open=True),
-        drag=tuple(drag.number(k, 0.0, lo=0) for k in
-                   ("k1_N_s_m", "k2_N_s_m", "k3_N_s_m",
-                    "k4_N_m_s_rad", "k5_N_m_s_rad", "k6_N_m_s_rad")),
-    )
-    for sub in (mass, inertia, rotor, drag):
-        sub.done()
-    motors = []
-    for mt in t.tables("motor"):
-        motors.append(Motor(id=mt.integer("id", lo=1, hi=4), x_m=mt.number("x_m"),
-                            y_m=mt.number("y_m"), spin=mt.string("spin", choices=("cw", "ccw"))))
-        mt.done()
-    t.done()
-    if sorted(m.id for m in motors) != [1, 2, 3, 4]:
-        raise ConfigError(f"{path}: key 'motor': needs exactly four motors with ids 1, 2, 3, 4 "
-                          f"(got {[m.id for m in motors]})")
-    if v["u_max"] <= v["u_min"]:
-        raise ConfigError(f"{path}: key 'rotor.u_max': must be greater than rotor.u_min")
-    motors.sort(key=lambda m: m.id)
-    veh = Vehicle(motors=tuple(motors), source=text, **v)
-    Mixer(veh)  # refuse a singular geometry here, where the file is named
-    return veh
-
-
-DEFAULT_VEHICLE = Path(__file__).resolve().parents[2] / "vehicles" / "nguyen2020.toml"
+def __getattr__(name):
+    # Old import path of the vehicle file reader (moved out of core/, which reads no files).
+    # Resolved lazily, so importing the core never imports the file layer.
+    if name in ("load_vehicle", "DEFAULT_VEHICLE"):
+        from .. import vehicle_file
+        return getattr(vehicle_file, name)
+    raise AttributeError(name)

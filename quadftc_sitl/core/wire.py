@@ -10,17 +10,23 @@ Frames: the plant uses the paper's frame (world x, y, z up; body x forward, y le
 uses NED / FRD. The two differ by a half turn about x:
     north = x, east = -y, down = -z;  roll = φ, pitch = -θ, yaw = -ψ;
     rollspeed = φ', pitchspeed = -θ', yawspeed = -ψ'
-(the paper's model uses Euler-angle rates as body rates; so do we).
+(the paper's model uses Euler-angle rates as body rates; so do we; docs/derivations.md,
+"Plant and frames").
+
+The arithmetic is compiled (``*_into`` functions over small arrays, named indices below), and is
+exactly what pymavlink puts on the wire: float32 rounding of the float fields (``np.float32``,
+round to nearest even, as ``struct.pack('<f')``), integers rounded half to even like Python's
+``round()`` and clamped to the field's range. The Python functions (``encode_state`` ...) are the
+shell the link processes call; the in-process flight loop calls the compiled ones.
 """
 from __future__ import annotations
 
 import math
-import struct
 from typing import NamedTuple
 
-_F4 = struct.Struct("<4f")
-_F3 = struct.Struct("<3f")
-_F16 = struct.Struct("<16f")
+import numpy as np
+
+from .jit import njit
 
 # Home of the simulated flight (PX4 SITL's default, Zurich), for lat/lon/alt in HIL_STATE.
 HOME_LAT_DEG = 47.397742
@@ -75,8 +81,17 @@ class Observation(NamedTuple):
     climb_m_s: float                        # z'
 
 
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles -> unit quaternion (w, x, y, z)."""
+# indices of the encoded state: floats (already float32) and integers of HIL_STATE_QUATERNION
+F_QW, F_QX, F_QY, F_QZ, F_ROLLSPEED, F_PITCHSPEED, F_YAWSPEED = range(7)
+I_LAT, I_LON, I_ALT, I_VX, I_VY, I_VZ, I_ZACC = range(7)
+# the observation a controller gets (paper frame)
+O_T, O_PHI, O_THETA, O_PSI, O_DPHI, O_DTHETA, O_DPSI, O_Z, O_VZ = range(9)
+N_OBS = 9
+N_CONTROLS = 16
+
+
+@njit
+def euler_to_quaternion_(roll, pitch, yaw):
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -84,47 +99,148 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, f
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
-def quaternion_to_euler(q) -> tuple[float, float, float]:
-    """Unit quaternion (w, x, y, z) -> ZYX Euler angles (roll, pitch, yaw)."""
-    w, x, y, z = q
+@njit
+def quaternion_to_euler_(w, x, y, z):
+    """(ok, roll, pitch, yaw); ok is False for a quaternion with no usable norm."""
     n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not n > 0 or not math.isfinite(n):
-        raise ValueError(f"not a usable quaternion: {tuple(q)}")
+    if not (n > 0 and math.isfinite(n)):
+        return False, 0.0, 0.0, 0.0
     w, x, y, z = w / n, x / n, y / n, z / n
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     sp = 2 * (w * y - z * x)
     pitch = math.asin(1.0 if sp > 1 else -1.0 if sp < -1 else sp)
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return True, roll, pitch, yaw
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """ZYX Euler angles -> unit quaternion (w, x, y, z)."""
+    return euler_to_quaternion_(float(roll), float(pitch), float(yaw))
+
+
+def quaternion_to_euler(q) -> tuple[float, float, float]:
+    """Unit quaternion (w, x, y, z) -> ZYX Euler angles (roll, pitch, yaw)."""
+    w, x, y, z = (float(v) for v in q)
+    ok, roll, pitch, yaw = quaternion_to_euler_(w, x, y, z)
+    if not ok:
+        raise ValueError(f"not a usable quaternion: {tuple(q)}")
     return roll, pitch, yaw
 
 
-def _i16(v: float) -> int:
-    return max(-32768, min(32767, int(round(v))))
+@njit
+def f32(v):
+    """The float32 nearest ``v`` (round to nearest even), as a float: what a MAVLink float
+    field carries."""
+    return float(np.float32(v))
 
 
-def _i32(v: float) -> int:
-    return max(-2**31, min(2**31 - 1, int(round(v))))
+@njit
+def i16(v):
+    return int(max(-32768.0, min(32767.0, np.rint(v))))
+
+
+@njit
+def i32(v):
+    return int(max(-2147483648.0, min(2147483647.0, np.rint(v))))
+
+
+@njit
+def encode_state_into(s, specific_force_z_m_s2, f, i):
+    """Plant state (paper frame, 12 floats, all finite) -> HIL_STATE_QUATERNION's float fields
+    ``f`` (float32 values) and integer fields ``i`` (named indices F_*, I_*)."""
+    q = euler_to_quaternion_(s[3], -s[4], -s[5])
+    for k in range(4):
+        f[F_QW + k] = f32(q[k])
+    f[F_ROLLSPEED] = f32(s[9])
+    f[F_PITCHSPEED] = f32(-s[10])
+    f[F_YAWSPEED] = f32(-s[11])
+    lat = HOME_LAT_DEG + s[0] * _DEG_PER_M_NORTH
+    lon = HOME_LON_DEG - s[1] * _DEG_PER_M_EAST
+    i[I_LAT] = i32(lat * 1e7)
+    i[I_LON] = i32(lon * 1e7)
+    i[I_ALT] = i32((HOME_ALT_M + s[2]) * 1000.0)
+    i[I_VX] = i16(s[6] * 100)
+    i[I_VY] = i16(-s[7] * 100)
+    i[I_VZ] = i16(-s[8] * 100)
+    i[I_ZACC] = i16(-specific_force_z_m_s2 / 9.80665 * 1000)
+
+
+@njit
+def decode_state_into(time_usec, qw, qx, qy, qz, rollspeed, pitchspeed, yawspeed, alt, vz, obs):
+    """HIL_STATE_QUATERNION fields -> the controller's observation ``obs`` (paper frame, O_*).
+    False (``obs`` untouched) if the quaternion is unusable or a rate is not finite."""
+    if not (math.isfinite(rollspeed) and math.isfinite(pitchspeed) and math.isfinite(yawspeed)):
+        return False
+    ok, roll, pitch, yaw = quaternion_to_euler_(qw, qx, qy, qz)
+    if not ok:
+        return False
+    obs[O_T] = time_usec * 1e-6
+    obs[O_PHI], obs[O_THETA], obs[O_PSI] = roll, -pitch, -yaw
+    obs[O_DPHI], obs[O_DTHETA], obs[O_DPSI] = rollspeed, -pitchspeed, -yawspeed
+    obs[O_Z] = alt / 1000.0 - HOME_ALT_M
+    obs[O_VZ] = -vz / 100.0
+    return True
+
+
+@njit
+def encode_motors_into(u, u_min, u_max, c):
+    """Motor commands -> HIL_ACTUATOR_CONTROLS.controls ``c`` (16 float32, motors first):
+    c_i = (u_i - u_min) / (u_max - u_min) clipped to [0, 1] (PX4 simulators read motor channels
+    as normalised thrust in [0, 1]); a NaN command becomes 0 (never sent as NaN)."""
+    span = u_max - u_min
+    for k in range(c.shape[0]):
+        c[k] = 0.0
+    for k in range(u.shape[0]):
+        v = (u[k] - u_min) / span
+        c[k] = f32(1.0 if v > 1 else v if v >= 0 else 0.0)
+
+
+@njit
+def decode_motors_into(c, n, u_min, u_max, u):
+    """HIL_ACTUATOR_CONTROLS.controls -> ``n`` motor commands ``u``; False (``u`` untouched) if
+    any motor value is NaN, infinite or outside [0, 1]."""
+    for k in range(n):
+        if not (0.0 <= c[k] <= 1.0):   # also False for NaN
+            return False
+    span = u_max - u_min
+    for k in range(n):
+        u[k] = u_min + c[k] * span
+    return True
 
 
 def encode_state(time_usec: int, s, specific_force_z_m_s2: float = 0.0) -> HilState:
     """Plant state (paper frame, 12 floats) -> HIL_STATE_QUATERNION fields at wire precision."""
-    x, y, z, phi, th, psi, vx, vy, vz, dphi, dth, dpsi = s
-    q = _F4.unpack(_F4.pack(*euler_to_quaternion(phi, -th, -psi)))
-    rates = _F3.unpack(_F3.pack(dphi, -dth, -dpsi))
-    lat = HOME_LAT_DEG + x * _DEG_PER_M_NORTH
-    lon = HOME_LON_DEG - y * _DEG_PER_M_EAST
-    return HilState(int(time_usec), q, rates[0], rates[1], rates[2],
-                    _i32(lat * 1e7), _i32(lon * 1e7), _i32((HOME_ALT_M + z) * 1000.0),
-                    _i16(vx * 100), _i16(-vy * 100), _i16(-vz * 100),
-                    zacc=_i16(-specific_force_z_m_s2 / 9.80665 * 1000))
+    x = np.ascontiguousarray(s, dtype=np.float64)
+    if x.shape != (12,) or not np.isfinite(x).all() or not math.isfinite(specific_force_z_m_s2):
+        raise ValueError("plant state must be 12 finite numbers")
+    f, i = np.empty(7), np.empty(7, dtype=np.int64)
+    encode_state_into(x, float(specific_force_z_m_s2), f, i)
+    fl, il = f.tolist(), i.tolist()
+    return HilState(int(time_usec), tuple(fl[:4]), fl[4], fl[5], fl[6], il[0], il[1], il[2],
+                    il[3], il[4], il[5], zacc=il[6])
+
+
+def decode_state_into_obs(h: HilState, obs: np.ndarray) -> None:
+    """HIL_STATE fields into an observation array; ValueError if they are unusable."""
+    q = h.attitude_quaternion
+    if not decode_state_into(int(h.time_usec), float(q[0]), float(q[1]), float(q[2]),
+                             float(q[3]), float(h.rollspeed), float(h.pitchspeed),
+                             float(h.yawspeed), int(h.alt), int(h.vz), obs):
+        raise ValueError(f"not a usable state: quaternion {tuple(q)}, rates "
+                         f"{(h.rollspeed, h.pitchspeed, h.yawspeed)}")
+
+
+def observation_of(obs: np.ndarray) -> Observation:
+    o = obs.tolist()
+    return Observation(o[O_T], (o[O_PHI], o[O_THETA], o[O_PSI]),
+                       (o[O_DPHI], o[O_DTHETA], o[O_DPSI]), o[O_Z], o[O_VZ])
 
 
 def decode_state(h: HilState) -> Observation:
     """HIL_STATE_QUATERNION fields -> the controller's observation (paper frame)."""
-    roll, pitch, yaw = quaternion_to_euler(h.attitude_quaternion)
-    return Observation(h.time_usec * 1e-6, (roll, -pitch, -yaw),
-                       (h.rollspeed, -h.pitchspeed, -h.yawspeed),
-                       h.alt / 1000.0 - HOME_ALT_M, -h.vz / 100.0)
+    obs = np.empty(N_OBS)
+    decode_state_into_obs(h, obs)
+    return observation_of(obs)
 
 
 def state_is_finite(h: HilState) -> bool:
@@ -138,12 +254,9 @@ def encode_motors(u, u_min: float, u_max: float) -> tuple[float, ...]:
     controls[i] = (u_i - u_min) / (u_max - u_min), clipped to [0, 1]: PX4 simulators read motor
     channels as normalised thrust commands in [0, 1].
     """
-    span = u_max - u_min
-    c = [0.0] * 16
-    for i, ui in enumerate(u):
-        v = (ui - u_min) / span
-        c[i] = 0.0 if v < 0 else 1.0 if v > 1 else v
-    return _F16.unpack(_F16.pack(*c))
+    c = np.empty(N_CONTROLS)
+    encode_motors_into(np.asarray(u, dtype=np.float64), float(u_min), float(u_max), c)
+    return tuple(c.tolist())
 
 
 def decode_motors(controls, u_min: float, u_max: float, n: int = 4) -> tuple[float, ...] | None:
@@ -151,10 +264,13 @@ def decode_motors(controls, u_min: float, u_max: float, n: int = 4) -> tuple[flo
 
     A NaN, an infinity or a value outside [0, 1] is refused here, before it can reach the plant.
     """
-    out = []
-    span = u_max - u_min
-    for c in controls[:n]:
-        if not (0.0 <= c <= 1.0):  # also False for NaN
-            return None
-        out.append(u_min + c * span)
-    return tuple(out)
+    try:
+        c = np.asarray(controls, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if c.ndim != 1 or c.shape[0] < n:
+        return None
+    u = np.empty(n)
+    if not decode_motors_into(c, n, float(u_min), float(u_max), u):
+        return None
+    return tuple(u.tolist())

@@ -19,7 +19,8 @@ import time
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..core.reference import HoldReference
-from ..core.sim import build_controller, controller_step
+from ..controllers import LawError, law_class
+from ..sim import build_controller, controller_step
 from ..core.wire import HilState, decode_motors, euler_to_quaternion, quaternion_to_euler, \
     state_is_finite
 from ..scenario import load_scenario, resolve_scenario
@@ -35,8 +36,6 @@ from .options import (OptionError, add_controller_link_args, impair_from_args, k
 
 M = mavlink
 SYSID, COMPID = 1, 1
-LAW_CHOICES = ("nn_anftsmc", "anftsmc", "smc", "asmc")
-PARAM_PREFIX = {"nn_anftsmc": "NN", "anftsmc": "ANF", "smc": "SMC", "asmc": "ASMC"}
 MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 FLAGS = M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 REAL32 = M.MAV_PARAM_TYPE_REAL32
@@ -50,7 +49,7 @@ RESTART_BACK_US = 1_000_000   # a state this much older than the last one: a new
 
 def gain_param_names(law) -> dict[str, str]:
     """MAVLink parameter name (<= 16 chars) -> gain key, e.g. NN_LAMBDA1 -> lambda1."""
-    prefix = PARAM_PREFIX.get(law.name, law.name.upper()[:4])
+    prefix = law.prefix()   # the law class says (param_prefix), one registry
     out = {}
     for k in law.GAINS:
         n = f"{prefix}_{k.upper()}"[:16]
@@ -369,7 +368,8 @@ class ControllerNode(NodeBase):
 def register(sub) -> None:
     p = sub.add_parser("controller", help="run a controller process (one law)",
                        description="One attitude law behind the sim link to 'quadftc vehicle'.")
-    p.add_argument("--law", required=True, choices=LAW_CHOICES)
+    p.add_argument("--law", required=True,
+                   help="a registered law (controllers.LAWS, entry points) or package.module:Class")
     p.add_argument("--preset", default="tuned", choices=("tuned", "paper"))
     p.add_argument("--scenario", default=None, help="scenario (reference, dt, vehicle file)")
     p.add_argument("--sim", default="udpout:127.0.0.1:4560",
@@ -390,6 +390,11 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
+    try:
+        law_class(args.law)
+    except LawError as e:
+        print(f"quadftc controller: {e}", file=sys.stderr)
+        return 2
     scenario = load_scenario(resolve_scenario(args.scenario))
     tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)

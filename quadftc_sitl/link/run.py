@@ -30,7 +30,6 @@ from .options import LinkOptions, OptionError, add_run_link_args, child_args
 from .transport import (DIRS, K_FRAME, K_HELLO, K_JSON, K_ROW, K_ROWJSON, K_ROWSCHEMA, K_STATS,
                         LINKS, REC_HEADER, Tap)
 
-ALL_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
 # What goes into the MCAP (every frame is counted either way; the counts are in the
 # quadftc.link.stats metadata, so a test can still see that every frame sent arrived):
 #   vehicle  every frame of every link as the vehicle and the driver saw them, the
@@ -432,11 +431,14 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    laws = ALL_LAWS if args.law == "all" else tuple(x.strip() for x in args.law.split(",") if x)
-    bad = [x for x in laws if x not in ALL_LAWS]
-    if bad:
-        print(f"quadftc run: unknown law(s) {', '.join(bad)} (known: {', '.join(ALL_LAWS)})",
-              file=sys.stderr)
+    from ..controllers import LAWS, LawError, law_class
+    laws = tuple(LAWS) if args.law == "all" else \
+        tuple(x.strip() for x in args.law.split(",") if x.strip())
+    try:
+        for x in laws:
+            law_class(x)
+    except LawError as e:
+        print(f"quadftc run: {e}", file=sys.stderr)
         return 2
     realtime = args.realtime or args.speed is not None
     speed = 1.0 if args.speed is None else args.speed

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..core.faults import FaultValueError, check_fault
-from ..core.sim import build_plant, vehicle_observation, vehicle_step
+from ..sim import build_plant, vehicle_observation, vehicle_step
 from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, euler_to_quaternion
 from ..scenario import load_scenario, resolve_scenario
 from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, param_name,

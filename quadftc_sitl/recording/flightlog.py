@@ -3,7 +3,7 @@
 ``load_flight(path) -> (FlightLog, Scenario | None, meta)`` reads the topics, metadata and
 attachments named in :mod:`.topics`:
 
-* one :class:`~quadftc_sitl.core.sim.FlightLog` row per controller step
+* one :class:`~quadftc_sitl.sim.FlightLog` row per controller step
   (``/controller/internals``): step ``k = round(t_s / dt)``, ``t = k * dt`` (what
   ``core.sim.simulate`` stores), attitude, reference, error, motors and the law's internals
   (``torque`` and ``thrust`` go to ``extra``).  A step logged twice keeps its first row;
@@ -338,7 +338,7 @@ def _float(s: Any) -> float | None:
 
 def load_flight(path: str | os.PathLike):
     """``(FlightLog, Scenario | None, meta)`` from a flight's MCAP (see the module docstring)."""
-    from ..core.sim import FlightLog
+    from ..sim import FlightLog
 
     p = os.fspath(path)
     check(p)  # LogError for missing / not MCAP / truncated (suggests recover) / empty

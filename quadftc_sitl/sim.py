@@ -1,0 +1,223 @@
+"""In-process flight: plant and flight controller assembled from a scenario, and flown.
+
+Above ``core/`` (plant, wire, mixer) and ``controllers/`` (laws, flight controller): this is where
+a scenario becomes a plant and a controller. Each step k (t = k dt): fault events due by t take
+effect; the plant's state goes through the wire model (what HIL_STATE_QUATERNION carries); the
+flight controller answers motor commands, which go through the wire model again (what
+HIL_ACTUATOR_CONTROLS carries); the plant integrates one step. The two-process SITL does exactly
+this over UDP, calling :func:`vehicle_observation`, :func:`controller_step` and
+:func:`vehicle_step`; :func:`simulate` runs the same compiled functions in one compiled loop
+(``controllers/closedloop.py``) for a built-in law, or a Python loop over the three functions for a
+plain-Python law, so both give the same trajectory.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controllers import AxisModel, make_law
+from .controllers.closedloop import (C_REFUSED_COMMANDS, C_REFUSED_STATES, C_STEPS,
+                                     flight_arrays)
+from .controllers.flight import FlightController
+from .core import jit
+from .core.plant import Plant
+from .core.vehicle import Mixer
+from .core.wire import (HilState, Observation, decode_motors, decode_state_into_obs,
+                        encode_motors, encode_state, euler_to_quaternion, observation_of,
+                        quaternion_to_euler)
+from .scenario import Scenario
+
+PROGRESS_EVERY = 5000   # steps between progress(k, n) calls
+
+
+@dataclass
+class FlightLog:
+    """A flight as arrays (one row per step): what the comparison, figures and tests read."""
+    law: str
+    scenario: str
+    t: np.ndarray
+    attitude: np.ndarray        # (n, 3) rad, paper frame
+    reference: np.ndarray       # (n, 3)
+    error: np.ndarray           # (n, 3) wrapped
+    motors: np.ndarray          # (n, 4) commanded (as the plant received them)
+    losses: np.ndarray          # (n, 4) in force
+    internals: dict[str, np.ndarray] = field(default_factory=dict)   # name -> (n, 3)
+    fault_times: list[float] = field(default_factory=list)
+    extra: dict = field(default_factory=dict)
+
+
+def ensure_compiled() -> None:
+    """Load (or, on a cold cache, compile, saying so on stderr) the flight core."""
+    from .controllers import LAWS
+    from .controllers import flight
+    from .core import plant, reference, wire
+    sentinels = [plant.plant_step, wire.encode_state_into, wire.decode_state_into,
+                 wire.encode_motors_into, wire.decode_motors_into, reference.reference_into,
+                 flight.flight_output]
+    for cls in LAWS.values():
+        sentinels += [cls.step, cls.internals_into, cls.fly]
+    jit.warm("core", sentinels, _warm_up)
+
+
+def _warm_up() -> None:
+    """Every compiled function once, on a tiny flight of each built-in law."""
+    from .controllers import LAWS
+    from .scenario import DEFAULT_SCENARIO, load_scenario
+    sc = load_scenario(DEFAULT_SCENARIO)
+    for name in LAWS:
+        fc, plant = _build_controller(sc, name, "tuned"), _build_plant(sc)
+        simulate(sc, name, steps=2)
+        controls = controller_step(fc, vehicle_observation(plant))[1]
+        vehicle_step(plant, controls)
+        fc.law.internals()
+
+
+def _build_controller(scenario: Scenario, law: str, preset: str = "tuned",
+                      **overrides) -> FlightController:
+    v = scenario.vehicle
+    model = AxisModel.of(v.inertia_kg_m2, v.drag[3:])
+    lim = Mixer(v).torque_limit
+    attitude_law = make_law(law, model, scenario.dt_s, preset, torque_limit=lim, **overrides)
+    return FlightController(attitude_law, v, scenario.reference)
+
+
+def _build_plant(scenario: Scenario) -> Plant:
+    return Plant(scenario.plant_vehicle(), scenario.dt_s, scenario.disturbance,
+                 scenario.initial_attitude_rad, scenario.reference.altitude_m)
+
+
+def build_controller(scenario: Scenario, law: str, preset: str = "tuned",
+                     **overrides) -> FlightController:
+    """The controller side: a law on the *nominal* model (the controller does not know faults
+    or the inertia mismatch), the shared altitude hold and the mixer."""
+    ensure_compiled()
+    fc = _build_controller(scenario, law, preset, **overrides)
+    # one step and a reset: numba loads the compiled steps now (~1 s), not on the first state
+    # a link process answers (a real-time flight would count that pause as a lost link)
+    controller_step(fc, vehicle_observation(_build_plant(scenario)))
+    fc.reset()
+    quaternion_to_euler(euler_to_quaternion(0.0, 0.0, 0.0))   # setpoints, attitude targets
+    fc.reference.at(0.0)
+    return fc
+
+
+def build_plant(scenario: Scenario) -> Plant:
+    ensure_compiled()
+    plant = _build_plant(scenario)
+    spare = _build_plant(scenario)   # load the compiled steps now, as above
+    vehicle_observation(spare)
+    vehicle_step(spare, (0.0,) * 16)
+    spare.faults.set(0, 0.0)
+    spare.mixer.saturate(spare.last_u)
+    euler_to_quaternion(0.0, 0.0, 0.0)
+    return plant
+
+
+# -- one step, split the way the two-process SITL splits it ------------------------------------
+# The vehicle process (link/vehicle_node.py) and the controller process (link/controller_node.py)
+# call exactly these, in this order, so a flight over UDP equals ``simulate`` to the bit.
+
+def vehicle_observation(plant: Plant) -> HilState:
+    """Vehicle side, before step k: the truth state as HIL_STATE_QUATERNION carries it."""
+    return encode_state(plant.time_usec, plant.arrays.x, plant.specific_force_z())
+
+
+def controller_step(fc: FlightController, hil: HilState) -> tuple[Observation, tuple]:
+    """Controller side: HIL_STATE_QUATERNION fields -> (observation, HIL_ACTUATOR_CONTROLS
+    controls, 16 float32 values). Steps the law once. ValueError for an unusable state."""
+    decode_state_into_obs(hil, fc.obs)
+    u = fc.update_array()
+    v = fc.vehicle
+    return observation_of(fc.obs), encode_motors(u, v.u_min, v.u_max)
+
+
+def vehicle_step(plant: Plant, controls):
+    """Vehicle side, step k: decode the controls and integrate one step. An unusable command
+    (NaN, inf, outside [0, 1]) is refused and counted; the plant holds the last good one.
+    Returns the motor commands taken, or None if the command was refused."""
+    v = plant.vehicle
+    u = decode_motors(controls, v.u_min, v.u_max)
+    if u is None:
+        plant.accept(None)   # counts the refusal in plant.rejected_commands
+    plant.step(u)
+    return u
+
+
+def _events(scenario: Scenario):
+    ev = scenario.faults.events
+    return (np.array([e.t_s for e in ev], dtype=np.float64),
+            np.array([e.motor for e in ev], dtype=np.int64),
+            np.array([e.loss for e in ev], dtype=np.float64))
+
+
+def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | None = None,
+             progress=None, **overrides) -> FlightLog:
+    """Fly ``scenario`` with ``law`` (a registered name or ``package.module:Class``) in process.
+    ``steps`` shortens the flight (tests); ``progress(k, n)`` is called every few thousand steps.
+    ``extra`` of the log holds the flight's counters (refused commands/states)."""
+    fc = build_controller(scenario, law, preset, **overrides)
+    plant = _build_plant(scenario)
+    n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
+    lw = fc.law
+    out = flight_arrays(n, len(lw.INTERNALS))
+    if lw.compiled:
+        args = ((lw.g, lw.model, lw.dt, lw.torque_limit, lw.state),
+                (fc.const, fc.ref_offsets, fc.ref_sines), (plant.const, plant.arrays),
+                _events(scenario))
+        k = 0
+        while k < n:
+            k1 = min(n, k + PROGRESS_EVERY) if progress is not None else n
+            if progress is not None:
+                progress(k, n)
+            got = type(lw).fly(*args, k, k1, out)
+            if got < k1:
+                n = got
+                break
+            k = k1
+    else:
+        n = _python_loop(scenario, fc, plant, n, out, progress)
+    c = out.counters
+    return FlightLog(lw.name, scenario.name, out.t[:n], out.attitude[:n], out.reference[:n],
+                     out.error[:n], out.motors[:n], out.losses[:n],
+                     {name: out.internals[:n, i, :] for i, name in enumerate(lw.INTERNALS)},
+                     scenario.faults.onsets(),
+                     {"refused_commands": int(c[C_REFUSED_COMMANDS]),
+                      "refused_states": int(c[C_REFUSED_STATES])})
+
+
+def _python_loop(scenario, fc, plant, n, out, progress) -> int:
+    """The same steps as the compiled loop, for a plain-Python law (slower, same functions)."""
+    events = list(scenario.faults.events)
+    ei = 0
+    names = fc.law.INTERNALS
+    for k in range(n):
+        t = k * scenario.dt_s
+        while ei < len(events) and events[ei].t_s <= t + 1e-9:
+            plant.faults.set(events[ei].motor, events[ei].loss)
+            ei += 1
+        hil = vehicle_observation(plant)
+        try:
+            obs, controls = controller_step(fc, hil)
+        except ValueError:
+            out.counters[C_REFUSED_STATES] += 1
+            return k
+        out.losses[k] = plant.faults.loss
+        u_wire = vehicle_step(plant, controls)
+        if u_wire is None:
+            out.counters[C_REFUSED_COMMANDS] += 1
+        st = fc.last
+        out.t[k] = t
+        out.attitude[k] = obs.attitude
+        out.reference[k] = st.reference
+        out.error[k] = st.error
+        out.torques[k] = st.torques
+        out.thrust[k] = st.thrust
+        out.motors[k] = plant.arrays.last_u
+        ints = fc.law.internals()
+        for i, name in enumerate(names):
+            out.internals[k, i] = ints[name]
+        out.counters[C_STEPS] += 1
+        if progress is not None and k % PROGRESS_EVERY == 0:
+            progress(k, n)
+    return n
