@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """quadftc-sitl benchmark: every figure beside a baseline measured in the same run.
 
-    python tools/bench.py            # full run (under three minutes), prints the table
+    python tools/bench.py            # full run (about five minutes), prints the table
     python tools/bench.py --json OUT # the same figures, machine-readable
     python tools/bench.py --quick    # tiny configuration (the test suite runs this)
 
@@ -18,8 +18,18 @@ Figures:
  3. the same with recording off (``--record off``); the cost of recording is 1 - (2)/(3).
     Beside them, short flights with one thing changed back, in the same run: pymavlink's codec
     on the sim link, both ends of the sim link recorded (``--record full``), no busy-poll
- 4. in-process simulation (``core.sim.simulate``, no network): steps/s and real-time factor
- 5. controller step per law (law + altitude hold + mixer) on real states: median and p99 µs
+ 4. in-process simulation (``sim.simulate``, no network, one core): steps/s and real-time factor
+ 5. controller step per law (law + altitude hold + mixer) on real states: median and p99 µs,
+    through the Python shell the SITL controller process calls (``FlightController.update``)
+    and compiled alone (the law's step called from a compiled loop, median over batches of 100);
+    the plant step likewise (``Plant.step`` and the compiled ``plant_step``)
+ 8. compiling: a cold cache (first run, everything, NUMBA_CACHE_DIR in a temp dir) and the start
+    of a process with a warm cache (import + build controller and plant) vs today's start
+
+"Today" beside 2-5 and 8: the pre-change source (``--baseline``, default 74c2d2f, the last
+commit with the pure-Python core) extracted with ``git archive`` into a temp dir and measured in
+subprocesses of this same run; the new source under NUMBA_DISABLE_JIT=1 (the same functions as
+plain Python) beside 4 and 5 too.
  6. MCAP: frames/s written and read back; the recorder's frame path old vs new
     (``recording.bench.compare``); a report from the MCAP of (2) (``recording.load_flight`` +
     ``analysis.compare.report``, no figures): seconds per flight-minute
@@ -46,14 +56,16 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+if "QUADFTC_BENCH_SOURCE" not in os.environ:   # set: measure that source tree (PYTHONPATH)
+    sys.path.insert(0, str(ROOT))
 
 from quadftc_sitl.scenario import load_scenario  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "scenario2.toml"
 LAW = "nn_anftsmc"
 PAYLOAD = bytes(60)
-BUDGET_S = 165.0          # the whole run stays under three minutes
+BUDGET_S = 330.0          # the whole run stays under six minutes
+BASELINE = "74c2d2f"      # the last commit with the pure-Python flight core
 
 _ECHO = r"""
 import select, socket, sys
@@ -112,9 +124,13 @@ def raw_udp_round_trip(seconds: float, spin: bool = False) -> dict:
 
 def in_process(seconds_sim: float, law: str = LAW) -> dict:
     """Figure 4: the flight core alone."""
-    from quadftc_sitl.core.sim import simulate
+    try:
+        from quadftc_sitl.sim import simulate
+    except ImportError:   # the baseline source (pure-Python core)
+        from quadftc_sitl.core.sim import simulate
     sc = load_scenario(SCENARIO)
     steps = int(seconds_sim / sc.dt_s)
+    simulate(sc, law, steps=10)   # compile or load from the cache first: figure 8 counts that
     t0 = time.perf_counter()
     simulate(sc, law, steps=steps)
     el = time.perf_counter() - t0
@@ -125,7 +141,10 @@ def in_process(seconds_sim: float, law: str = LAW) -> dict:
 def controller_steps(n: int) -> dict:
     """Figure 5: one controller step (law + altitude hold + mixer) per law, on real states."""
     from quadftc_sitl.controllers import LAWS
-    from quadftc_sitl.core.sim import build_controller, build_plant
+    try:
+        from quadftc_sitl.sim import build_controller, build_plant
+    except ImportError:   # the baseline source
+        from quadftc_sitl.core.sim import build_controller, build_plant
     from quadftc_sitl.core.wire import decode_state, encode_state
     sc = load_scenario(SCENARIO)
     # realistic observations: a short closed-loop flight's states
@@ -146,7 +165,165 @@ def controller_steps(n: int) -> dict:
             ts.append(clock() - t0)
         ts.sort()
         out[law] = {"median_us": ts[len(ts) // 2] / 1e3, "p99_us": ts[int(len(ts) * 0.99)] / 1e3}
+    # the plant step through its shell (what the SITL vehicle process calls)
+    ts = []
+    u = (plant.vehicle.hover_u,) * 4
+    for _ in range(n):
+        t0 = clock()
+        plant.step(u)
+        ts.append(clock() - t0)
+    ts.sort()
+    out["plant"] = {"median_us": ts[len(ts) // 2] / 1e3, "p99_us": ts[int(len(ts) * 0.99)] / 1e3}
     return out
+
+
+def compiled_steps(n: int, batch: int = 100) -> dict:
+    """Figure 5, compiled alone: each law's compiled step and the plant's, called from a
+    compiled loop over ``batch`` steps (no Python between steps); median and p99 over batches of
+    the mean per step."""
+    import numpy as np
+    from numba import njit
+
+    from quadftc_sitl.controllers import LAWS
+    from quadftc_sitl.core.plant import plant_step
+    from quadftc_sitl.sim import build_controller, build_plant, controller_step, \
+        vehicle_observation, vehicle_step
+
+    @njit
+    def law_batch(step, g, model, dt, lim, st, obs, ref, tau, k0, k1):
+        for k in range(k0, k1):
+            step(g, model, dt, lim, st, obs[k], ref[k], tau)
+
+    @njit
+    def plant_batch(c, a, k0, k1):
+        for k in range(k0, k1):
+            plant_step(c, a, k)
+
+    sc = load_scenario(SCENARIO)
+    fc0, plant = build_controller(sc, "smc"), build_plant(sc)
+    obs, ref = np.empty((n, 9)), np.empty((n, 9))
+    from quadftc_sitl.core.reference import reference_into
+    for k in range(n):
+        controls = controller_step(fc0, vehicle_observation(plant))[1]
+        obs[k] = fc0.obs
+        reference_into(fc0.ref_offsets, fc0.ref_sines, obs[k, 0], ref[k])
+        vehicle_step(plant, controls)
+    clock = time.perf_counter_ns
+
+    def batches(call):
+        call(0, batch)   # compile
+        ts = []
+        for k0 in range(0, n - batch + 1, batch):
+            t0 = clock()
+            call(k0, k0 + batch)
+            ts.append((clock() - t0) / batch)
+        ts.sort()
+        return {"median_us": ts[len(ts) // 2] / 1e3, "p99_us": ts[int(len(ts) * 0.99)] / 1e3,
+                "batch": batch}
+
+    out = {}
+    for law in LAWS:
+        lw = build_controller(sc, law).law
+        tau = np.zeros(3)
+        out[law] = batches(lambda k0, k1: law_batch(type(lw).step, lw.g, lw.model, lw.dt,
+                                                     lw.torque_limit, lw.state, obs, ref, tau,
+                                                     k0, k1))
+    p = build_plant(sc)
+    out["plant"] = batches(lambda k0, k1: plant_batch(p.const, p.arrays, k0, k1))
+    return out
+
+
+_START = r"""
+import sys, time, json
+t0 = time.perf_counter()
+try:
+    from quadftc_sitl.sim import build_controller, build_plant
+except ImportError:
+    from quadftc_sitl.core.sim import build_controller, build_plant
+from quadftc_sitl.scenario import load_scenario
+sc = load_scenario(sys.argv[1])
+build_controller(sc, "nn_anftsmc")
+build_plant(sc)
+print(json.dumps({"start_s": time.perf_counter() - t0}))
+"""
+
+_COLD = r"""
+import json, time
+t0 = time.perf_counter()
+from quadftc_sitl.sim import ensure_compiled
+ensure_compiled()
+print(json.dumps({"compile_s": time.perf_counter() - t0}))
+"""
+
+
+def _py(code: str, *args, env=None, timeout=600) -> dict:
+    p = subprocess.run([sys.executable, "-c", code, *args], env=env, capture_output=True,
+                       text=True, timeout=timeout, cwd=tempfile.gettempdir())
+    if p.returncode != 0:
+        raise RuntimeError(f"child failed:\n{p.stderr[-3000:]}")
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["stderr"] = p.stderr.strip()[-500:]
+    return out
+
+
+def compile_figures(work: Path, baseline: Path | None, repeat: int = 3,
+                    cold: bool = True) -> dict:
+    """Figure 8: a cold compile of everything (skipped by --quick: it is the one slow part),
+    and process start with a warm cache vs today's."""
+    res = {}
+    if cold:
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(work / "numba-cold"),
+                   PYTHONPATH=str(ROOT))
+        c = _py(_COLD, env=env)
+        res = {"cold_compile_s": c["compile_s"], "cold_message": c["stderr"]}
+    warm_env = dict(os.environ, PYTHONPATH=str(ROOT))
+    _py(_START, str(SCENARIO), env=warm_env)   # make sure the normal cache is warm
+    res["start_s"] = min(_py(_START, str(SCENARIO), env=warm_env)["start_s"]
+                         for _ in range(repeat))
+    if baseline is not None:
+        benv = dict(os.environ, PYTHONPATH=str(baseline))
+        res["start_s_today"] = min(_py(_START, str(SCENARIO), env=benv)["start_s"]
+                                   for _ in range(repeat))
+    return res
+
+
+_CHILD_FIGURES = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])   # this bench's tools/; the package from PYTHONPATH
+import bench
+what = json.loads(sys.argv[2])
+out = {}
+if "in_process" in what:
+    out["in_process"] = bench.in_process(what["in_process"])
+if "controller" in what:
+    out["controller"] = bench.controller_steps(what["controller"])
+print(json.dumps(out))
+"""
+
+
+def other_source(root: Path, what: dict, jit_off: bool = False) -> dict:
+    """Figures 4 and 5 of another source tree (the baseline) or of this one with the JIT off,
+    in a subprocess."""
+    env = dict(os.environ, PYTHONPATH=str(root), QUADFTC_BENCH_SOURCE=str(root))
+    if jit_off:
+        env["NUMBA_DISABLE_JIT"] = "1"
+    out = _py(_CHILD_FIGURES, str(ROOT / "tools"), json.dumps(what), env=env)
+    out.pop("stderr", None)
+    return out
+
+
+def extract_baseline(commit: str, work: Path) -> Path | None:
+    """The pre-change source at ``commit`` (git archive), or None if git or the commit is
+    missing (a shallow clone): the baseline figures are then left out, and the table says so."""
+    d = work / f"baseline-{commit}"
+    d.mkdir()
+    try:
+        arch = subprocess.run(["git", "-C", str(ROOT), "archive", commit],
+                              capture_output=True, timeout=60, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(d)], input=arch, check=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return d
 
 
 def mcap_figures(n: int) -> dict:
@@ -263,11 +440,17 @@ def flight_child(spec: dict) -> dict:
 
 
 def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = None,
-             spin_us: float = 200.0, codec: str = "fast", report: bool = False) -> dict:
-    """One flight through ``flight_child`` in a fresh Python process."""
-    spec = {"scenario": str(scenario), "out": str(workdir / f"{record}-{codec}-{spin_us:g}"),
+             spin_us: float = 200.0, codec: str = "fast", report: bool = False,
+             source: Path | None = None) -> dict:
+    """One flight through ``flight_child`` in a fresh Python process (of the package in
+    ``source`` if given: the baseline; its child processes inherit PYTHONPATH)."""
+    tag = "today" if source is not None else "now"
+    spec = {"scenario": str(scenario),
+            "out": str(workdir / f"{record}-{codec}-{spin_us:g}-{tag}"),
             "record": record, "steps": steps, "spin_us": spin_us, "report": report}
     env = dict(os.environ, QUADFTC_SIM_CODEC=codec)
+    if source is not None:
+        env.update(PYTHONPATH=str(source), QUADFTC_BENCH_SOURCE=str(source))
     p = subprocess.run([sys.executable, __file__, "--flight-child", json.dumps(spec)], env=env,
                        capture_output=True, text=True, timeout=600)
     if p.returncode != 0:
@@ -294,11 +477,17 @@ def rows(res: dict) -> list[tuple]:
                 f"({spin['us_per_round_trip']:.1f} µs)", "", "", "fair baseline for 2, 3", None))
     base = spin["round_trips_per_s"]
     rec, unrec = res["lockstep_recorded"], res["lockstep_unrecorded"]
-    for label, x in (("2 lockstep SITL + MCAP", rec), ("3 lockstep SITL, no MCAP", unrec)):
+    today = res.get("today") or {}
+    for label, x, key, tgt in (("2 lockstep SITL + MCAP", rec, "lockstep_recorded", 10),
+                               ("3 lockstep SITL, no MCAP", unrec, "lockstep_unrecorded", 15)):
         out.append((label, f"{x['steps_per_s']:.0f} steps/s, RTF {x['real_time_factor']:.1f}x",
                     f"{base:.0f} rt/s (1, spin)", f"{x['steps_per_s'] / base:.2f}",
-                    "RTF >= 10x" if x is rec else "", x["real_time_factor"] >= 10 if x is rec
-                    else None))
+                    f"RTF >= {tgt}x", x["real_time_factor"] >= tgt))
+        if key in today:
+            t = today[key]
+            out.append((f"  {label[2:]}: today", f"RTF {t['real_time_factor']:.1f}x", "", 
+                        f"{x['real_time_factor'] / t['real_time_factor']:.2f}x faster now",
+                        "", None))
     out.append(("2 ... vs half of (1) spinning", f"{rec['steps_per_s']:.0f} steps/s",
                 f"{base / 2:.0f}", f"{rec['steps_per_s'] / (base / 2):.2f}", ">= 1",
                 rec["steps_per_s"] >= base / 2))
@@ -314,14 +503,37 @@ def rows(res: dict) -> list[tuple]:
                         f"{b['steps_per_s']:.0f} (now, same length)",
                         f"{b['steps_per_s'] / a['steps_per_s']:.2f}x faster now", "", None))
     ip = res["in_process"]
+    ipt = today.get("in_process")
+    off = res.get("jit_off") or {}
     out.append(("4 in-process simulation", f"{ip['steps_per_s']:.0f} steps/s, RTF "
-                f"{ip['real_time_factor']:.1f}x", "", "", "RTF >= 50x",
-                ip["real_time_factor"] >= 50))
+                f"{ip['real_time_factor']:.1f}x",
+                f"today RTF {ipt['real_time_factor']:.1f}x" if ipt else "(no baseline)",
+                f"{ip['real_time_factor'] / ipt['real_time_factor']:.0f}x" if ipt else "",
+                "RTF >= 500x", ip["real_time_factor"] >= 500))
+    if "in_process" in off:
+        out.append(("  same source, NUMBA_DISABLE_JIT=1",
+                    f"RTF {off['in_process']['real_time_factor']:.1f}x", "", "", "", None))
+    comp = res.get("compiled") or {}
+    ctt = today.get("controller") or {}
     for law, v in res["controller"].items():
-        tgt = law == "nn_anftsmc"
-        out.append((f"5 controller step {law}", f"median {v['median_us']:.1f} µs, p99 "
-                    f"{v['p99_us']:.1f} µs", "", "", "< 20 µs" if tgt else "",
-                    v["median_us"] < 20 if tgt else None))
+        what = "plant step" if law == "plant" else f"controller step {law}"
+        tgt = law in ("nn_anftsmc", "plant")
+        c = comp.get(law)
+        if c:
+            out.append((f"5 {what}, compiled", f"median {c['median_us']:.2f} µs, p99 "
+                        f"{c['p99_us']:.2f} µs",
+                        f"today {ctt[law]['median_us']:.1f} µs" if law in ctt else "",
+                        f"{ctt[law]['median_us'] / c['median_us']:.0f}x" if law in ctt else "",
+                        "<= 2 µs" if tgt else "", c["median_us"] <= 2 if tgt else None))
+        out.append((f"5 {what}, Python shell", f"median {v['median_us']:.1f} µs, p99 "
+                    f"{v['p99_us']:.1f} µs",
+                    f"today {ctt[law]['median_us']:.1f} µs" if law in ctt else "",
+                    f"{ctt[law]['median_us'] / v['median_us']:.1f}x" if law in ctt else "",
+                    "", None))
+        if law in (off.get("controller") or {}):
+            out.append((f"  {what}, NUMBA_DISABLE_JIT=1",
+                        f"median {off['controller'][law]['median_us']:.1f} µs", "", "", "",
+                        None))
     mc = res["mcap"]
     out.append(("6 MCAP write / read", f"{mc['write_frames_per_s']:.0f} / "
                 f"{mc['read_frames_per_s']:.0f} frames/s", "", "",
@@ -335,6 +547,19 @@ def rows(res: dict) -> list[tuple]:
                     "flight-minute", "", "", "", None))
     for proc, mib in rec["peak_rss_mib"].items():
         out.append((f"7 peak RSS {proc}", f"{mib:.1f} MiB", "", "", "", None))
+    cf = res.get("compile")
+    if cf and "cold_compile_s" in cf:
+        out.append(("8 first run: cold compile, everything", f"{cf['cold_compile_s']:.1f} s", "",
+                    "", "<= 30 s", cf["cold_compile_s"] <= 30))
+    if cf:
+        st, stt = cf["start_s"], cf.get("start_s_today")
+        out.append(("8 process start, warm cache", f"{st:.2f} s",
+                    f"today {stt:.2f} s" if stt is not None else "",
+                    f"+{st - stt:.2f} s" if stt is not None else "", "<= +2 s",
+                    (st - stt) <= 2 if stt is not None else None))
+    if not today:
+        out.append(("(baseline source not available: no 'today' figures)", "", "", "", "",
+                    None))
     mem = res.get("memory")
     if mem:
         for proc in ("vehicle", "controller", "run (flying + recording)"):
@@ -369,6 +594,8 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     ap.add_argument("--quick", action="store_true", help="tiny configuration (for the tests)")
+    ap.add_argument("--baseline", default=BASELINE,
+                    help=f"commit whose source is 'today' (default {BASELINE}; 'none' to skip)")
     ap.add_argument("--flight-child", metavar="SPEC", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.flight_child:
@@ -390,13 +617,28 @@ def main(argv=None) -> int:
         work = Path(tmp)
         stage("raw_udp", raw_udp_round_trip, 0.3 if q else 2.0)
         stage("raw_udp_spin", raw_udp_round_trip, 0.3 if q else 2.0, spin=True)
-        stage("in_process", in_process, 0.5 if q else 20.0)
+        base = None if a.baseline == "none" else extract_baseline(a.baseline, work)
+        stage("compile", compile_figures, work, base, 1 if q else 3, cold=not q)
+        stage("in_process", in_process, 0.5 if q else 100.0)
         stage("controller", controller_steps, 300 if q else 20000)
+        stage("compiled", compiled_steps, 300 if q else 20000)
+        stage("jit_off", other_source, ROOT, {"in_process": 0.2 if q else 2.0,
+                                               "controller": 100 if q else 2000}, True)
+        if base is not None:
+            stage("today", other_source, base, {"in_process": 0.5 if q else 20.0,
+                                                "controller": 300 if q else 20000})
         stage("mcap", mcap_figures, 600 if q else 50000)
         full = SCENARIO
         steps = 400 if q else None          # None: the whole 100 s
         stage("lockstep_recorded", lockstep, full, work, "vehicle", steps, report=True)
         stage("lockstep_unrecorded", lockstep, full, work, "off", steps)
+        if base is not None:
+            t0 = time.perf_counter()
+            print("[bench] lockstep today ...", file=sys.stderr, flush=True)
+            res["today"]["lockstep_recorded"] = lockstep(full, work, "vehicle", steps,
+                                                         source=base)
+            res["today"]["lockstep_unrecorded"] = lockstep(full, work, "off", steps, source=base)
+            stages.append(("lockstep_today", time.perf_counter() - t0))
         # one thing changed back at a time, short flights, each right after a reference flight
         # of the current code (the pair sees the same machine)
         ab = 400 if q else 10000
