@@ -25,8 +25,9 @@ Protocol (the same for every law; docs/gains.md explains the why):
   by the same rule as every other law.
 * Fixed (chosen, not tuned, the same for both NFTSM laws): α = 2, λ1 = 1, p = 30, l = 20
   (paper), z2_floor = 1e-3 rad/s; ϑ = 1e-4 (paper). ASMC: K̂(0) = 1 and K_max = φ / dt, the
-  discrete-time stability bound K dt / φ <= 1 (READING.md: > 2 is unstable) applied to the
-  adapted gain, because nothing else stops K̂ from climbing into that region.
+  discrete-time stability bound K dt / φ <= 1 (docs/derivations.md, "Boundary layer in
+  discrete time": > 2 is unstable) applied to the adapted gain, because nothing else stops K̂
+  from climbing into that region.
   NN-ANFTSMC: 5 nodes, σ = 7.5, centres 0.5 (paper; with inputs of order 0.1 rad this is an
   adaptive bias), η̂(0) = 1, ĥ(0) = I (nominal model), projection ĥ ∈ [0.5 I, 20 I].
 

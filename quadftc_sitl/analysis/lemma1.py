@@ -10,7 +10,8 @@ the error obeys e' = -((e + k1 e^α) / k2)^(l/p) (e > 0; odd by symmetry) and re
           = k2^(l/p) (p/l) e0^(1 - l/p) / (p/l - 1)
             × 2F1(l/p, (p/l - 1)/((α - 1) p/l); 1 + (p/l - 1)/((α - 1) p/l); -k1 e0^(α - 1))
 
-(READING.md). :func:`reaching_time` is the closed form, :func:`reaching_time_quad` the integral.
+(docs/derivations.md, "Lemma 1"). :func:`reaching_time` is the closed form,
+:func:`reaching_time_quad` the integral.
 
 What the implemented law (``nftsmc.py``) has instead: s = z1 + λ1 sig(z1)^α + λ2 sig(z2)^(p/l)
 with z2 = z1' + c1 z1. For c1 = 0 this *is* Lemma 1's surface with e = z1, k1 = λ1, k2 = λ2.

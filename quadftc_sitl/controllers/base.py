@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.jit import njit
+from ..core.jit import entry, njit
 from ..core.wire import N_OBS
 
 
@@ -176,11 +176,16 @@ class AttitudeLaw:
         self._obs = np.zeros(N_OBS)
         self._ref = np.zeros(9)
         self._tau = np.zeros(3)
+        self._internals = np.zeros((len(self.INTERNALS), 3))
+        # entry points for these argument types (core/jit.py): no per-call type dispatch
+        cls = type(self)
+        self._step = entry(cls.step, self.g, self.model, self.dt, self.torque_limit,
+                           self.state, self._obs, self._ref, self._tau)
+        self._internals_into = entry(cls.internals_into, self.g, self.state, self._internals)
 
     def step_arrays(self, obs, ref, tau) -> None:
         """One step on arrays: ``obs`` (core.wire O_*), ``ref`` = (Xd, Xd', Xd''), ``tau`` out."""
-        type(self).step(self.g, self.model, self.dt, self.torque_limit, self.state, obs, ref,
-                        tau)
+        self._step(self.g, self.model, self.dt, self.torque_limit, self.state, obs, ref, tau)
 
     def update(self, t: float, x1, x2, xd, xd_dot, xd_ddot) -> tuple[float, float, float]:
         """Torques (U_φ, U_θ, U_ψ) for attitude ``x1``, rates ``x2`` and reference derivatives."""
@@ -199,15 +204,17 @@ class AttitudeLaw:
         return tuple(self._tau.tolist())
 
     def internals_array(self) -> np.ndarray:
-        out = np.empty((len(self.INTERNALS), 3))
-        type(self).internals_into(self.g, self.state, out)
-        return out
+        out = self._internals
+        self._internals_into(self.g, self.state, out)
+        return out.copy()
 
     def internals(self) -> dict[str, tuple[float, float, float]]:
         """Per-axis internal signals for logging: at least ``s``; adaptive estimates if any."""
         if not self.compiled:
             raise NotImplementedError
-        rows = self.internals_array().tolist()
+        out = self._internals
+        self._internals_into(self.g, self.state, out)
+        rows = out.tolist()
         return {k: tuple(r) for k, r in zip(self.INTERNALS, rows)}
 
     def _clip(self, u) -> tuple[float, float, float]:

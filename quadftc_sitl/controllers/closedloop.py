@@ -73,8 +73,10 @@ def closed_loop(law_step, law_internals, law, ctl, plant, events, k0, k1, out):
             set_loss(pa.loss, ev_motor[ei], ev_loss[ei])
             ei += 1
         out.counters[C_NEXT_EVENT] = ei
-        # vehicle: HIL_STATE_QUATERNION
-        encode_state_into(pa.x, specific_force_z(pc, pa.applied), f, iw)
+        # vehicle: HIL_STATE_QUATERNION (a non-finite plant state has none: the flight ends)
+        if not encode_state_into(pa.x, specific_force_z(pc, pa.applied), f, iw):
+            out.counters[C_REFUSED_STATES] += 1
+            return k
         # controller
         if not decode_state_into(time_usec_of(k, pc.dt), f[F_QW], f[F_QX], f[F_QY], f[F_QZ],
                                  f[F_ROLLSPEED], f[F_PITCHSPEED], f[F_YAWSPEED], iw[I_ALT],

@@ -19,7 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.jit import njit
+from ..core.jit import entry, njit
 from ..core.reference import reference_into
 from ..core.vehicle import Mixer, Vehicle, mix_into, saturate_into
 from ..core.wire import N_OBS, O_PHI, O_PSI, O_THETA, O_VZ, O_Z, Observation
@@ -99,6 +99,8 @@ class FlightController:
         self._wrench = np.zeros(4)
         self.u = np.zeros(4)
         self._err = np.zeros(3)
+        self._flight_output = entry(flight_output, self.const, self.obs, self._ref, self._tau,
+                                    self._wrench, self.u, self._err)
 
     @property
     def reference(self):
@@ -108,6 +110,8 @@ class FlightController:
     def reference(self, ref) -> None:
         self._reference = ref
         self.ref_offsets, self.ref_sines = ref.arrays()
+        self._reference_into = entry(reference_into, self.ref_offsets, self.ref_sines, 0.0,
+                                     np.zeros(9))
         m, v, a = self.mixer, self.vehicle, self.altitude
         self.const = ControllerConst(m.A_inv, m.u_min, m.u_max, float(v.mass_kg),
                                      float(v.gravity_m_s2), float(a.kp), float(a.kd),
@@ -128,7 +132,7 @@ class FlightController:
     def update_array(self) -> tuple[float, float, float, float]:
         """One step from ``self.obs`` (filled by the caller, core.wire O_* layout)."""
         obs, ref, tau = self.obs, self._ref, self._tau
-        reference_into(self.ref_offsets, self.ref_sines, obs[0], ref)
+        self._reference_into(self.ref_offsets, self.ref_sines, obs[0], ref)
         law = self.law
         if law.compiled:
             law.step_arrays(obs, ref, tau)
@@ -138,7 +142,7 @@ class FlightController:
             t = law.update(o[0], tuple(o[1:4]), tuple(o[4:7]), tuple(r[0:3]), tuple(r[3:6]),
                            tuple(r[6:9]))
             tau[:] = law._clip(t)
-        ut = flight_output(self.const, obs, ref, tau, self._wrench, self.u, self._err)
+        ut = self._flight_output(self.const, obs, ref, tau, self._wrench, self.u, self._err)
         u = tuple(self.u.tolist())
         r = ref.tolist()
         self.last = Step(u, tuple(tau.tolist()), ut, tuple(r[0:3]), tuple(self._err.tolist()))

@@ -5,6 +5,13 @@ Every per-step function of the core and of the laws is decorated with :func:`nji
 source, loaded from there by every later process. ``NUMBA_DISABLE_JIT=1`` runs the very same
 source as plain Python (debugging, coverage); nothing in the core has a second hand-written copy.
 
+Where the cache lives: numba keys a cached function on its own file's timestamp only, so a
+change to a callee in another file (``wire.py`` inlined into a law's flight loop) would leave the
+caller's cached machine code stale. So the cache directory is keyed by a hash of every source
+file that compiled code comes from (``core/*.py``, ``controllers/*.py``; the only files this
+module reads are those sources): ``quadftc_sitl/__pycache__/numba-<hash>/``, or under
+``$NUMBA_CACHE_DIR`` if set, or ``~/.cache/quadftc_sitl`` if the package directory is read-only.
+
 Rules the compiled functions follow (so they stay readable and safe):
   * small float64 arrays with named indices for state, named tuples of floats for constants
     and gains (``g.lambda1``), one function per equation group citing its equation number;
@@ -13,13 +20,47 @@ Rules the compiled functions follow (so they stay readable and safe):
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 import time
+from pathlib import Path
 
 from numba import njit as _numba_njit
+from numba.core import config as _numba_config
 
 JIT_DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+_PACKAGE = Path(__file__).resolve().parents[1]
+
+
+def source_hash() -> str:
+    """A hash of every source file compiled code comes from."""
+    h = hashlib.sha1()
+    for sub in ("core", "controllers"):
+        for p in sorted((_PACKAGE / sub).glob("*.py")):
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_dir() -> str:
+    name = f"numba-{source_hash()}"
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return os.path.join(user, "quadftc_sitl", name)
+    local = _PACKAGE / "__pycache__"
+    try:
+        local.mkdir(exist_ok=True)
+        if os.access(local, os.W_OK):
+            return str(local / name)
+    except OSError:
+        pass
+    return os.path.join(os.path.expanduser("~"), ".cache", "quadftc_sitl", name)
+
+
+CACHE_DIR = _cache_dir()
+# read by numba when each dispatcher below is created (every core module imports this first)
+_numba_config.CACHE_DIR = CACHE_DIR
 
 
 def njit(fn=None, **options):
@@ -62,3 +103,32 @@ def warm(name: str, sentinels, run) -> None:
     run()
     print(f" done in {time.perf_counter() - t0:.1f} s (cached from now on)", file=sys.stderr,
           flush=True)
+
+
+def entry(dispatcher, *example_args):
+    """The compiled entry point of ``dispatcher`` for exactly the types of ``example_args``.
+
+    Calling it skips numba's per-call type dispatch, which costs more than the arithmetic here
+    (typing a named tuple of gains from Python takes ~5 µs; the NN-ANFTSMC step itself ~0.5 µs).
+    The caller must then pass arguments of those very types (our shells pass their own
+    preallocated float64 arrays and named tuples, and float()/int() scalars). Under
+    NUMBA_DISABLE_JIT the plain function."""
+    if JIT_DISABLED or not hasattr(dispatcher, "compile"):
+        return dispatcher
+    return dispatcher.compile(tuple(dispatcher.typeof_pyval(a) for a in example_args))
+
+
+class Fast:
+    """``dispatcher`` called through :func:`entry`, the entry point found on the first call from
+    ``example()`` (lazily: importing the core compiles nothing)."""
+
+    __slots__ = ("dispatcher", "example", "ep")
+
+    def __init__(self, dispatcher, example):
+        self.dispatcher, self.example, self.ep = dispatcher, example, None
+
+    def __call__(self, *args):
+        ep = self.ep
+        if ep is None:
+            ep = self.ep = entry(self.dispatcher, *self.example())
+        return ep(*args)

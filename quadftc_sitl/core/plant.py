@@ -16,7 +16,7 @@ import numpy as np
 
 from .dynamics import N_STATE, PlantParams, rk4_into
 from .faults import Disturbance, DisturbanceConst, FaultState, apply_loss_into, zeta_into
-from .jit import njit
+from .jit import entry, njit
 from .vehicle import Mixer, Vehicle, mix_into, saturate_into
 
 
@@ -87,6 +87,8 @@ class Plant:
                                   np.zeros((5, N_STATE)), np.zeros(4), np.zeros(6))
         self.step_index = 0
         self.rejected_commands = 0
+        self._step = entry(plant_step, self.const, self.arrays, 0)
+        self._sfz = entry(specific_force_z, self.const, self.arrays.applied)
 
     @property
     def state(self) -> list[float]:
@@ -125,10 +127,10 @@ class Plant:
         """Advance one step with command ``u`` (or the last accepted one if ``u`` is None)."""
         if u is not None:
             self.accept(u)
-        plant_step(self.const, self.arrays, self.step_index)
+        self._step(self.const, self.arrays, self.step_index)
         self.step_index += 1
         return self.state
 
     def specific_force_z(self) -> float:
         """Thrust per unit mass along body z (m/s²), for HIL_STATE_QUATERNION's zacc."""
-        return specific_force_z(self.const, self.arrays.applied)
+        return self._sfz(self.const, self.arrays.applied)

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .jit import njit
+from .jit import Fast, njit
 
 # Home of the simulated flight (PX4 SITL's default, Zurich), for lat/lon/alt in HIL_STATE.
 HOME_LAT_DEG = 47.397742
@@ -146,8 +146,14 @@ def i32(v):
 
 @njit
 def encode_state_into(s, specific_force_z_m_s2, f, i):
-    """Plant state (paper frame, 12 floats, all finite) -> HIL_STATE_QUATERNION's float fields
-    ``f`` (float32 values) and integer fields ``i`` (named indices F_*, I_*)."""
+    """Plant state (paper frame, 12 floats) -> HIL_STATE_QUATERNION's float fields ``f``
+    (float32 values) and integer fields ``i`` (named indices F_*, I_*). False (nothing written)
+    if a state value is not finite: there is no integer for it."""
+    if not math.isfinite(specific_force_z_m_s2):
+        return False
+    for k in range(12):
+        if not math.isfinite(s[k]):
+            return False
     q = euler_to_quaternion_(s[3], -s[4], -s[5])
     for k in range(4):
         f[F_QW + k] = f32(q[k])
@@ -163,6 +169,7 @@ def encode_state_into(s, specific_force_z_m_s2, f, i):
     i[I_VY] = i16(-s[7] * 100)
     i[I_VZ] = i16(-s[8] * 100)
     i[I_ZACC] = i16(-specific_force_z_m_s2 / 9.80665 * 1000)
+    return True
 
 
 @njit
@@ -208,13 +215,22 @@ def decode_motors_into(c, n, u_min, u_max, u):
     return True
 
 
+# the shells below call the compiled functions through their entry points (core/jit.py: Fast)
+_encode_state = Fast(encode_state_into, lambda: (np.zeros(12), 0.0, np.zeros(7),
+                                                 np.zeros(7, dtype=np.int64)))
+_decode_state = Fast(decode_state_into, lambda: (0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0,
+                                                 np.zeros(N_OBS)))
+_encode_motors = Fast(encode_motors_into, lambda: (np.zeros(4), 0.0, 1.0, np.zeros(N_CONTROLS)))
+_decode_motors = Fast(decode_motors_into, lambda: (np.zeros(N_CONTROLS), 4, 0.0, 1.0,
+                                                   np.zeros(4)))
+
+
 def encode_state(time_usec: int, s, specific_force_z_m_s2: float = 0.0) -> HilState:
     """Plant state (paper frame, 12 floats) -> HIL_STATE_QUATERNION fields at wire precision."""
     x = np.ascontiguousarray(s, dtype=np.float64)
-    if x.shape != (12,) or not np.isfinite(x).all() or not math.isfinite(specific_force_z_m_s2):
-        raise ValueError("plant state must be 12 finite numbers")
     f, i = np.empty(7), np.empty(7, dtype=np.int64)
-    encode_state_into(x, float(specific_force_z_m_s2), f, i)
+    if x.shape != (12,) or not _encode_state(x, float(specific_force_z_m_s2), f, i):
+        raise ValueError("plant state must be 12 finite numbers")
     fl, il = f.tolist(), i.tolist()
     return HilState(int(time_usec), tuple(fl[:4]), fl[4], fl[5], fl[6], il[0], il[1], il[2],
                     il[3], il[4], il[5], zacc=il[6])
@@ -223,9 +239,9 @@ def encode_state(time_usec: int, s, specific_force_z_m_s2: float = 0.0) -> HilSt
 def decode_state_into_obs(h: HilState, obs: np.ndarray) -> None:
     """HIL_STATE fields into an observation array; ValueError if they are unusable."""
     q = h.attitude_quaternion
-    if not decode_state_into(int(h.time_usec), float(q[0]), float(q[1]), float(q[2]),
-                             float(q[3]), float(h.rollspeed), float(h.pitchspeed),
-                             float(h.yawspeed), int(h.alt), int(h.vz), obs):
+    if not _decode_state(int(h.time_usec), float(q[0]), float(q[1]), float(q[2]),
+                         float(q[3]), float(h.rollspeed), float(h.pitchspeed),
+                         float(h.yawspeed), int(h.alt), int(h.vz), obs):
         raise ValueError(f"not a usable state: quaternion {tuple(q)}, rates "
                          f"{(h.rollspeed, h.pitchspeed, h.yawspeed)}")
 
@@ -255,7 +271,7 @@ def encode_motors(u, u_min: float, u_max: float) -> tuple[float, ...]:
     channels as normalised thrust commands in [0, 1].
     """
     c = np.empty(N_CONTROLS)
-    encode_motors_into(np.asarray(u, dtype=np.float64), float(u_min), float(u_max), c)
+    _encode_motors(np.ascontiguousarray(u, dtype=np.float64), float(u_min), float(u_max), c)
     return tuple(c.tolist())
 
 
@@ -265,12 +281,12 @@ def decode_motors(controls, u_min: float, u_max: float, n: int = 4) -> tuple[flo
     A NaN, an infinity or a value outside [0, 1] is refused here, before it can reach the plant.
     """
     try:
-        c = np.asarray(controls, dtype=np.float64)
+        c = np.ascontiguousarray(controls, dtype=np.float64)
     except (TypeError, ValueError):
         return None
     if c.ndim != 1 or c.shape[0] < n:
         return None
     u = np.empty(n)
-    if not decode_motors_into(c, n, float(u_min), float(u_max), u):
+    if not _decode_motors(c, int(n), float(u_min), float(u_max), u):
         return None
     return tuple(u.tolist())
