@@ -21,6 +21,7 @@ from .controllers.closedloop import (C_REFUSED_COMMANDS, C_REFUSED_STATES, C_STE
                                      flight_arrays)
 from .controllers.flight import FlightController
 from .core import jit
+from .core.jit import entry
 from .core.plant import Plant
 from .core.vehicle import Mixer
 from .core.wire import (HilState, Observation, decode_motors, decode_state_into_obs,
@@ -156,7 +157,8 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
     """Fly ``scenario`` with ``law`` (a registered name or ``package.module:Class``) in process.
     ``steps`` shortens the flight (tests); ``progress(k, n)`` is called every few thousand steps.
     ``extra`` of the log holds the flight's counters (refused commands/states)."""
-    fc = build_controller(scenario, law, preset, **overrides)
+    ensure_compiled()
+    fc = _build_controller(scenario, law, preset, **overrides)
     plant = _build_plant(scenario)
     n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
     lw = fc.law
@@ -165,12 +167,13 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
         args = ((lw.g, lw.model, lw.dt, lw.torque_limit, lw.state),
                 (fc.const, fc.ref_offsets, fc.ref_sines), (plant.const, plant.arrays),
                 _events(scenario))
+        fly = entry(type(lw).fly, *args, 0, 0, out, key=type(lw))
         k = 0
         while k < n:
             k1 = min(n, k + PROGRESS_EVERY) if progress is not None else n
             if progress is not None:
                 progress(k, n)
-            got = type(lw).fly(*args, k, k1, out)
+            got = fly(*args, k, k1, out)
             if got < k1:
                 n = got
                 break

@@ -30,15 +30,21 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     assert set(res["controller"]) == set(res["compiled"]) == laws
     for v in (*res["controller"].values(), *res["compiled"].values()):
         assert 0 < v["median_us"] <= v["p99_us"]
-    # "today" (the pre-change source, extracted from git) and the same source with the JIT off
-    today = res["today"]
-    assert today["in_process"]["steps_per_s"] > 0
-    assert {"nn_anftsmc", "anftsmc", "asmc", "smc"} <= set(today["controller"])
-    for k in ("lockstep_recorded", "lockstep_unrecorded"):
-        assert today[k]["steps_per_s"] > 0 and not today[k]["errors"]
+    # "today" (the pre-change source, extracted from git: absent without the repository's
+    # history, which the table then says) and the same source with the JIT off
+    if res["baseline"] is not None:
+        today = res["today"]
+        assert today["in_process"]["steps_per_s"] > 0
+        assert {"nn_anftsmc", "anftsmc", "asmc", "smc"} <= set(today["controller"])
+        for k in ("lockstep_recorded", "lockstep_unrecorded"):
+            assert today[k]["steps_per_s"] > 0 and not today[k]["errors"]
+        assert res["compile"]["start_s_today"] > 0
+        assert "lockstep SITL + MCAP: today" in p.stdout
+    else:
+        assert "baseline source not available" in p.stdout
     assert res["jit_off"]["in_process"]["steps_per_s"] > 0
-    # 8 process start with a warm cache, beside today's (the cold compile: full run only)
-    assert res["compile"]["start_s"] > 0 and res["compile"]["start_s_today"] > 0
+    # 8 process start with a warm cache (the cold compile: full run only)
+    assert res["compile"]["start_s"] > 0
     # 6 MCAP throughput, old vs new frame path, report from the recorded flight
     mc = res["mcap"]
     assert mc["write_frames_per_s"] > 0 and mc["read_frames_per_s"] > 0
@@ -56,6 +62,6 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
                   "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
                   "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
-                  "5 plant step, compiled", "lockstep SITL + MCAP: today",
-                  "8 process start, warm cache", "NUMBA_DISABLE_JIT=1", "met?"):
+                  "5 plant step, compiled", "8 process start, warm cache",
+                  "NUMBA_DISABLE_JIT=1", "met?"):
         assert label in p.stdout, label

@@ -95,3 +95,24 @@ def test_wire_rounds_like_python():
     for v, want in ((0.125, 12), (0.135, 14), (-0.125, -12), (400.0, 32767), (-400.0, -32768)):
         s[6] = v   # x' in m/s -> vx in cm/s
         assert wire.encode_state(0, s).vx == max(-32768, min(32767, round(v * 100))) == want
+
+
+LAYERING = """
+import sys
+import quadftc_sitl.core.dynamics, quadftc_sitl.core.faults, quadftc_sitl.core.plant
+import quadftc_sitl.core.reference, quadftc_sitl.core.vehicle, quadftc_sitl.core.wire
+import quadftc_sitl.core.sim   # the old path: a lazy re-export, imports nothing above core
+bad = [m for m in sys.modules if m.startswith(("quadftc_sitl.controllers", "quadftc_sitl.scenario",
+                                               "quadftc_sitl.sim", "quadftc_sitl.config",
+                                               "quadftc_sitl.vehicle_file", "quadftc_sitl.link"))]
+print(",".join(bad))
+"""
+
+
+def test_core_imports_nothing_above_it():
+    """core/ (plant, wire, mixer, faults) imports neither the laws, nor the scenario and file
+    layers, nor the link: the assembly is quadftc_sitl/sim.py."""
+    r = subprocess.run([sys.executable, "-c", LAYERING], capture_output=True, text=True,
+                       timeout=120, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == ""

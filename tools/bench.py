@@ -618,6 +618,7 @@ def main(argv=None) -> int:
         stage("raw_udp", raw_udp_round_trip, 0.3 if q else 2.0)
         stage("raw_udp_spin", raw_udp_round_trip, 0.3 if q else 2.0, spin=True)
         base = None if a.baseline == "none" else extract_baseline(a.baseline, work)
+        res["baseline"] = a.baseline if base is not None else None
         stage("compile", compile_figures, work, base, 1 if q else 3, cold=not q)
         stage("in_process", in_process, 0.5 if q else 100.0)
         stage("controller", controller_steps, 300 if q else 20000)

@@ -13,6 +13,7 @@ table flies its defaults).
 """
 from __future__ import annotations
 
+import copy
 import importlib
 import tomllib
 from importlib.metadata import entry_points
@@ -95,9 +96,17 @@ def law_title(name: str) -> str:
         return name
 
 
+_presets_cache: tuple = (None, None)
+
+
 def presets() -> dict:
-    with open(PRESETS_FILE, "rb") as f:
-        return tomllib.load(f)
+    """presets.toml, parsed once per process (again if the file changes); a fresh copy."""
+    global _presets_cache
+    stamp = PRESETS_FILE.stat().st_mtime_ns
+    if _presets_cache[0] != stamp:
+        with open(PRESETS_FILE, "rb") as f:
+            _presets_cache = (stamp, tomllib.load(f))
+    return copy.deepcopy(_presets_cache[1])
 
 
 def make_law(name: str, model: AxisModel, dt: float, preset: str = "tuned",

@@ -180,8 +180,9 @@ class AttitudeLaw:
         # entry points for these argument types (core/jit.py): no per-call type dispatch
         cls = type(self)
         self._step = entry(cls.step, self.g, self.model, self.dt, self.torque_limit,
-                           self.state, self._obs, self._ref, self._tau)
-        self._internals_into = entry(cls.internals_into, self.g, self.state, self._internals)
+                           self.state, self._obs, self._ref, self._tau, key=cls)
+        self._internals_into = entry(cls.internals_into, self.g, self.state, self._internals,
+                                     key=cls)
 
     def step_arrays(self, obs, ref, tau) -> None:
         """One step on arrays: ``obs`` (core.wire O_*), ``ref`` = (Xd, Xd', Xd''), ``tau`` out."""

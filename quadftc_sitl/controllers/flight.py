@@ -100,7 +100,7 @@ class FlightController:
         self.u = np.zeros(4)
         self._err = np.zeros(3)
         self._flight_output = entry(flight_output, self.const, self.obs, self._ref, self._tau,
-                                    self._wrench, self.u, self._err)
+                                    self._wrench, self.u, self._err, key=FlightController)
 
     @property
     def reference(self):
@@ -111,7 +111,7 @@ class FlightController:
         self._reference = ref
         self.ref_offsets, self.ref_sines = ref.arrays()
         self._reference_into = entry(reference_into, self.ref_offsets, self.ref_sines, 0.0,
-                                     np.zeros(9))
+                                     np.zeros(9), key=FlightController)
         m, v, a = self.mixer, self.vehicle, self.altitude
         self.const = ControllerConst(m.A_inv, m.u_min, m.u_max, float(v.mass_kg),
                                      float(v.gravity_m_s2), float(a.kp), float(a.kd),

@@ -34,12 +34,14 @@ _PACKAGE = Path(__file__).resolve().parents[1]
 
 
 def source_hash() -> str:
-    """A hash of every source file compiled code comes from."""
+    """A hash of every source file compiled code comes from (those with ``@njit``)."""
     h = hashlib.sha1()
     for sub in ("core", "controllers"):
         for p in sorted((_PACKAGE / sub).glob("*.py")):
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
+            text = p.read_bytes()
+            if b"@njit" in text:
+                h.update(p.name.encode())
+                h.update(text)
     return h.hexdigest()[:16]
 
 
@@ -105,17 +107,30 @@ def warm(name: str, sentinels, run) -> None:
           flush=True)
 
 
-def entry(dispatcher, *example_args):
+_entries: dict = {}
+
+
+def entry(dispatcher, *example_args, key=None):
     """The compiled entry point of ``dispatcher`` for exactly the types of ``example_args``.
 
     Calling it skips numba's per-call type dispatch, which costs more than the arithmetic here
     (typing a named tuple of gains from Python takes ~5 µs; the NN-ANFTSMC step itself ~0.5 µs).
     The caller must then pass arguments of those very types (our shells pass their own
     preallocated float64 arrays and named tuples, and float()/int() scalars). Under
-    NUMBA_DISABLE_JIT the plain function."""
+    NUMBA_DISABLE_JIT the plain function.
+
+    Finding the types costs ~1 ms (numba's typeof on nested tuples); ``key`` (anything
+    hashable that fixes the argument types, e.g. the law class) caches the entry point."""
     if JIT_DISABLED or not hasattr(dispatcher, "compile"):
         return dispatcher
-    return dispatcher.compile(tuple(dispatcher.typeof_pyval(a) for a in example_args))
+    if key is not None:
+        ep = _entries.get((dispatcher, key))
+        if ep is not None:
+            return ep
+    ep = dispatcher.compile(tuple(dispatcher.typeof_pyval(a) for a in example_args))
+    if key is not None:
+        _entries[(dispatcher, key)] = ep
+    return ep
 
 
 class Fast:

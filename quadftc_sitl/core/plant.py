@@ -87,8 +87,9 @@ class Plant:
                                   np.zeros((5, N_STATE)), np.zeros(4), np.zeros(6))
         self.step_index = 0
         self.rejected_commands = 0
-        self._step = entry(plant_step, self.const, self.arrays, 0)
-        self._sfz = entry(specific_force_z, self.const, self.arrays.applied)
+        # the argument types are the same for every Plant: one lookup per process
+        self._step = entry(plant_step, self.const, self.arrays, 0, key=Plant)
+        self._sfz = entry(specific_force_z, self.const, self.arrays.applied, key=Plant)
 
     @property
     def state(self) -> list[float]:
