@@ -4,10 +4,8 @@ import struct
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from quadftc_sitl.core import wire
-from quadftc_sitl.core.dynamics import PlantParams, derivative, rk4_step
 from quadftc_sitl.core.faults import (Disturbance, FaultEvent, FaultSchedule, FaultState,
                                       FaultValueError)
 from quadftc_sitl.core.plant import Plant
@@ -47,31 +45,8 @@ def test_saturation(vehicle):
     assert mx.saturate((-5, 0, 600, 5000)) == (0.0, 0, 600, 1200.0)
 
 
-# -- integrator (Eq. 8) -------------------------------------------------------------------------
-def _manoeuvre(t):
-    """Open-loop wrench: hover thrust plus smooth torques on all three axes."""
-    return (17.5 + 0.5 * math.sin(3 * t), 0.004 * math.sin(2 * t), -0.003 * math.cos(1.5 * t),
-            0.002 * math.sin(t))
-
-
-def test_rk4_matches_dop853(vehicle):
-    """1 kHz RK4 with the wrench held over each step vs DOP853 on the same held wrench."""
-    p = PlantParams.from_vehicle(vehicle)
-    zeta = (0.0, 0.0, 0.0, 0.1, -0.1, 0.05)
-    dt, n = 0.001, 2000
-    s = [0.0, 0.0, 10.0, 0.05, -0.03, 0.2, 0, 0, 0, 0.1, 0.0, -0.1]
-    ref = list(s)
-    worst = 0.0
-    for k in range(n):
-        w = _manoeuvre(k * dt)
-        s = rk4_step(s, w, zeta, p, dt)
-        sol = solve_ivp(lambda t, x: derivative(x, w, zeta, p), (0, dt), ref, method="DOP853",
-                        rtol=1e-12, atol=1e-14)
-        ref = list(sol.y[:, -1])
-        worst = max(worst, max(abs(a - b) for a, b in zip(s[3:6], ref[3:6])))
-    assert worst < 1e-6
-    # and the manoeuvre really moved the attitude
-    assert max(abs(a - b) for a, b in zip(s[3:6], (0.05, -0.03, 0.2))) > 0.05
+# -- integrator (Eq. 8): RK4 vs DOP853 on all 12 states, against an independent formulation of
+# Eq. 8, lives in tests/test_model_by_hand.py with the hand-worked cases of the derivative.
 
 
 # -- faults ---------------------------------------------------------------------------------
