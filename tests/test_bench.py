@@ -41,10 +41,14 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     assert all(v > 0 for v in rss.values())
     for k in ("short", "long"):
         assert all(v > 0 for v in res["memory"][k]["peak_rss_mib"].values())
+    # 8 real-time pace (a figure, not a verdict on this machine)
+    rt = res["realtime"]
+    assert rt["pace"] > 0 and rt["sim_s"] > 0 and rt["steps"] == 1000 and rt["overruns"] >= 0
     # the table has every row and the verdict column
     for label in ("1 raw UDP round trip, spinning", "2 lockstep SITL + MCAP",
                   "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
                   "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
+                  "8 real-time pace",
                   "met?"):
         assert label in p.stdout, label

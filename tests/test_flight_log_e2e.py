@@ -68,9 +68,14 @@ def test_sigkilled_run_is_recovered(tmp_path):
     # own (64 KiB or 20 ms), so at the kill either may be up to a few hundred steps ahead
     assert abs(counts.get("/sim/tx/HIL_STATE_QUATERNION", 0) - steps) <= 500, counts
     assert abs(counts.get("/sim/rx/HIL_ACTUATOR_CONTROLS", 0) - steps) <= 500, counts
-    # the children did not outlive the killed run (parent-death handling)
-    time.sleep(1.0)
-    ps = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True)
+    # the children did not outlive the killed run (parent-death handling: they check every
+    # 0.5 s and exit on their own; waited for, not timed, so a loaded machine does not fail it)
+    deadline = time.monotonic() + 10
+    while True:
+        ps = subprocess.run(["pgrep", "-f", str(sc)], capture_output=True, text=True)
+        if ps.stdout.strip() == "" or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
     assert ps.stdout.strip() == "", ps.stdout
 
 

@@ -386,17 +386,28 @@ def test_csv_export(recorded, tmp_path):
     assert "/controller/state" in files
 
 
-def test_replay_timing(tmp_path):
+def _replay_file(tmp_path, n, spacing_ns):
+    """n ATTITUDE frames on gcs/tx recorded ``spacing_ns`` apart in wall time (10 ms apart in
+    simulated time), interleaved with frames of another link that replay must leave out."""
     mav = _mav()
     path = tmp_path / "replay.mcap"
-    n, spacing_ns, speed = 40, 40_000_000, 4.0
-    sent_frames = [mav.attitude_encode(i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav) for i in range(n)]
+    frames = [mav.attitude_encode(i, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(mav) for i in range(n)]
     wall0 = time.time_ns()
     with FlightRecorder(path) as rec:
-        for i, raw in enumerate(sent_frames):
+        for i, raw in enumerate(frames):
             rec.frame("gcs", "tx", raw, i * 10_000_000, wall0 + i * spacing_ns)
             rec.frame("sim", "rx", b"other link", i * 10_000_000, wall0 + i * spacing_ns)
+    return path, frames
 
+
+def test_replay_timing(tmp_path):
+    """Over real UDP: every frame, in order, unchanged, and never early. Frame i is written at
+    or after its deadline t_start + i spacing / speed, so the last one cannot arrive before
+    (n - 1) spacing / speed after replay was called, however loaded the machine (a late
+    replay is a figure of the machine, not of replay; the schedule itself is checked exactly
+    on a simulated clock below)."""
+    n, spacing_ns, speed = 40, 40_000_000, 4.0
+    path, sent_frames = _replay_file(tmp_path, n, spacing_ns)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(3)
@@ -414,14 +425,58 @@ def test_replay_timing(tmp_path):
     th = threading.Thread(target=listen)
     th.start()
     progress = []
+    t_call = time.monotonic()
     count = replay(path, f"udpout:127.0.0.1:{port}", speed=speed, progress=lambda k, t: progress.append(k))
     th.join(5)
     sock.close()
     assert count == n and progress[-1] == n
     assert [d for _, d in received] == sent_frames
-    duration = received[-1][0] - received[0][0]
     expected = (n - 1) * spacing_ns / 1e9 / speed
-    assert abs(duration - expected) <= 0.1 * expected, (duration, expected)
+    assert received[-1][0] - t_call >= expected, (received[-1][0] - t_call, expected)
+
+
+class _SimClock:
+    """A wall clock that only moves when slept on (or when a test stalls it)."""
+
+    def __init__(self):
+        self.t = 100.0
+        self.sleeps: list[float] = []
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        assert s > 0
+        self.sleeps.append(s)
+        self.t += s
+
+
+def test_replay_schedule_on_a_simulated_clock(tmp_path):
+    """The schedule exactly: recorded wall spacing 40 ms at speed 4 puts frame i at
+    t0 + i * 10 ms. A 35 ms stall after frame 5 (the sender held up) does not shift the
+    frames after it: deadlines are absolute, so frames 6-8, already due, go out at once and
+    frame 9 is back on time at t0 + 90 ms (errors do not accumulate)."""
+    n, spacing_ns, speed = 20, 40_000_000, 4.0
+    path, _ = _replay_file(tmp_path, n, spacing_ns)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    clk = _SimClock()
+    t0 = clk.t
+    sent_at = []
+
+    def progress(k, log_t):
+        sent_at.append(round((clk.t - t0) * 1000, 6))   # ms after the first frame
+        if k == 6:
+            clk.t += 0.035
+
+    count = replay(path, f"udpout:127.0.0.1:{sock.getsockname()[1]}", speed=speed,
+                   progress=progress, clock=clk, sleep=clk.sleep)
+    sock.close()
+    assert count == n
+    stalled = 5 * 10 + 35                        # frame 5 sent at 50 ms, then a 35 ms stall
+    want = [i * 10.0 for i in range(6)] + [float(stalled)] * 3 + [i * 10.0 for i in range(9, n)]
+    assert sent_at == want
+    assert len(clk.sleeps) == n - 1 - 3          # no sleep for frame 0 nor for the three late
 
 
 def test_replay_window(tmp_path, recorded):

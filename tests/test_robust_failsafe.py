@@ -8,6 +8,7 @@ Vehicle killed: the controller keeps waiting (alive, idle), and when a vehicle c
 the same port it flies again (the controller resets its law for the new flight)."""
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -62,6 +63,14 @@ class Gcs(threading.Thread):
                         return t, m
             time.sleep(0.01)
         return None, None
+
+    def count_between(self, type_, first, last) -> int:
+        """How many ``type_`` messages arrived between messages ``first`` and ``last``."""
+        with self.lock:
+            ms = [m for _, m in self.msgs]
+        i = next(k for k, m in enumerate(ms) if m is first)
+        j = next(k for k, m in enumerate(ms) if m is last)
+        return sum(1 for m in ms[i + 1:j] if m.get_type() == type_)
 
     def sim_ms(self, after):
         """The newest ATTITUDE.time_boot_ms (simulated ms) received after ``after``."""
@@ -121,14 +130,25 @@ def test_controller_killed_failsafe_and_reconnect(realtime):
         t_lost, st = gcs.wait("STATUSTEXT", lambda m: m.text.startswith("Controller lost"),
                               after=t_kill, timeout=3.0)
         assert st is not None
-        latency = t_lost - t_kill
-        assert 0.4 <= latency <= 0.5 + 0.3, latency        # timeout 0.5 s, housekeeping 5 ms
+        # The silence as the vehicle itself measured it (its own clock, so neither this test's
+        # polling nor the machine's load on the ground-station thread counts): never before the
+        # 0.5 s timeout, and at a housekeeping pass (every 5 ms) soon after it, not at some
+        # later event. The upper bound only fails if the vehicle process itself stalls 0.5 s.
+        silent = float(re.search(r"no frame for ([0-9.]+)s", st.text).group(1))
+        assert 0.5 <= silent < 0.5 + 0.5, st.text
         want = M.MAV_STATE_EMERGENCY if realtime else M.MAV_STATE_CRITICAL
         t_hb, hb = gcs.wait("HEARTBEAT", lambda m: m.get_srcSystem() == 1, after=t_lost,
                             timeout=1.5)
         assert hb is not None and hb.system_status == want
-        assert t_hb - t_lost < 0.1                         # said at once, not at the next 1 Hz
+        # said at once, not at the next 1 Hz heartbeat: counted in the vehicle's own 25 Hz
+        # ATTITUDE stream, at most a couple of them between the STATUSTEXT and this HEARTBEAT
+        # (the next regular heartbeat would come about 25 ATTITUDEs later)
+        assert gcs.count_between("ATTITUDE", st, hb) <= 2
         a = gcs.sim_ms(t_lost)
+        # the simulated time the vehicle says it noticed at: lockstep holds right there
+        # (ATTITUDE.time_boot_ms is simulated ms), real time flies on past it
+        t_said_ms = round(float(re.search(r"at t=([0-9.]+)s", st.text).group(1)) * 1000)
+        assert a == t_said_ms if not realtime else a >= t_said_ms
         time.sleep(0.4)
         b = gcs.sim_ms(time.monotonic() - 0.1)
         if realtime:

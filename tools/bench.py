@@ -28,6 +28,11 @@ Figures:
     FlightLog and report afterwards (VmHWM reset with /proc/self/clear_refs); and memory
     flatness: a 1-minute flight vs a long one (as long as fits the budget, up to 10 min),
     recording on, each process within 10 %
+ 8. real-time mode (``--realtime``, speed 1): the pace the vehicle keeps by the wall clock over
+    a flight, simulated seconds per wall second from its own HIL_STATE_QUATERNION frames in
+    the MCAP (log_time = simulated, publish_time = wall), beside 1.0 (the wall clock itself);
+    the share of steps flown on an older command (late) and the overruns the vehicle counted.
+    (The test suite checks the schedule's guarantees, not this figure: it depends on load.)
 """
 from __future__ import annotations
 
@@ -278,6 +283,31 @@ def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = Non
     return res
 
 
+def realtime_pace(scenario: Path, workdir: Path, seconds: float, speed: float = 1.0) -> dict:
+    """One real-time flight of ``seconds`` (the real ``link.run.Flight``); its pace from the
+    vehicle's HIL_STATE_QUATERNION frames, first to last (process start-up not counted)."""
+    from quadftc_sitl.link.run import Flight
+    from quadftc_sitl.recording.logtools import iter_frames
+    sc = load_scenario(scenario)
+    steps = int(round(seconds / sc.dt_s))
+    f = Flight(scenario, sc, LAW, "tuned", workdir / "realtime", True, speed, "none", steps,
+               True, False, 200.0, "vehicle")
+    mcap = f.fly()
+    first = last = None
+    for log_t, pub_t, _, _, raw in iter_frames(mcap, "sim", "tx"):
+        if raw[0] != 0xFD or int.from_bytes(raw[7:10], "little") != 115:
+            continue   # HIL_STATE_QUATERNION only
+        if first is None:
+            first = (log_t, pub_t)
+        last = (log_t, pub_t)
+    sim_s = (last[0] - first[0]) * 1e-9
+    wall_s = (last[1] - first[1]) * 1e-9
+    v = f.stats["vehicle"]
+    return {"sim_s": sim_s, "wall_s": wall_s, "speed": speed,
+            "pace": sim_s / wall_s / speed if wall_s > 0 else 0.0,
+            "steps": v.get("steps"), "late": v.get("late"), "overruns": v.get("overruns")}
+
+
 # -- output ------------------------------------------------------------------------------------
 def machine() -> dict:
     return {"python": platform.python_version(), "machine": platform.machine(),
@@ -343,6 +373,13 @@ def rows(res: dict) -> list[tuple]:
                         f"{b:.1f} MiB ({mem['long']['sim_s']:.0f} s)",
                         f"{a:.1f} MiB ({mem['short']['sim_s']:.0f} s)", f"{b / a:.3f}",
                         "<= 1.10", b / a <= 1.10))
+    rt = res.get("realtime")
+    if rt is not None:
+        late = rt["late"] / rt["steps"] if rt["steps"] else 0.0
+        out.append((f"8 real-time pace, speed {rt['speed']:g}",
+                    f"{rt['pace']:.4f} ({rt['sim_s']:.1f} s in {rt['wall_s']:.2f} s wall; "
+                    f"late {late:.1%}, overruns {rt['overruns']})", "1.0 (wall clock)",
+                    f"{rt['pace']:.4f}", "within 5 %", abs(rt["pace"] - 1) < 0.05))
     return out
 
 
@@ -408,6 +445,7 @@ def main(argv=None) -> int:
             var = lockstep(full, work, kw.pop("record", "vehicle"), ab, **kw)
             res[f"ab_{key}"] = {"before": var, "now": ref}
             stages.append((f"ab_{key}", time.perf_counter() - t0))
+        stage("realtime", realtime_pace, full, work, 1.0 if q else 10.0)
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0
         rtf = res["lockstep_recorded"]["real_time_factor"]

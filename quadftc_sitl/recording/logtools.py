@@ -630,6 +630,8 @@ def replay(
     progress: Callable[[int, float], None] | None = None,
     *,
     source_system: int = 255,
+    clock: Callable[[], float] = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
 ) -> int:
     """Re-send the raw frames of one link/direction over a pymavlink connection.
 
@@ -639,7 +641,8 @@ def replay(
     since the first message of the file (``start_s <= t < end_s``).  Frames
     are sent unchanged (``conn.write(raw)``; ``source_system`` is only the
     connection's own id).  ``progress(frames_sent, log_time_s)`` is called
-    after each frame.  Returns the number of frames sent.
+    after each frame.  Returns the number of frames sent.  ``clock`` and ``sleep`` are the
+    wall clock it paces by (a test passes a simulated one to check the schedule exactly).
     """
     from pymavlink import mavutil
 
@@ -656,11 +659,11 @@ def replay(
         mono0 = 0.0
         for log_t, pub, _, _, raw in iter_frames(path, link, direction, start_ns, end_ns):
             if first_pub is None:
-                first_pub, mono0 = pub, time.monotonic()
+                first_pub, mono0 = pub, clock()
             deadline = mono0 + (pub - first_pub) / 1e9 / speed
-            delay = deadline - time.monotonic()
+            delay = deadline - clock()
             if delay > 0:
-                time.sleep(delay)
+                sleep(delay)
             conn.write(raw)
             sent += 1
             if progress is not None:
