@@ -45,9 +45,11 @@ def test_realtime_keeps_pace(tmp_path):
     assert sim_s[-1] > 9.9
     assert np.all(np.diff(sim_s) > 0)                  # one state per step, in order
     lag = wall_s - sim_s / speed                       # how far behind the wall clock
-    # never ahead: the first state goes out as the clock starts, every later one after its
-    # step's deadline (10 ms covers the first send's own delay after the clock starts)
-    assert lag.min() >= -0.01, lag.min()
+    # never ahead: every state goes out after its step's deadline. The clock's base is the
+    # vehicle's, not the first send's, so a first send delayed by load shows as every later
+    # state being "ahead" by that delay: 50 ms covers it (seen: 11 ms at load 5); a vehicle
+    # running free would be seconds ahead by the end
+    assert lag.min() >= -0.05, lag.min()
     stats = {k: json.loads(v) for k, v in metadata(mcap)["quadftc.link.stats"].items()}
     v = stats["vehicle"]
     # every fall behind by more than 0.25 s is an overrun the vehicle counted (and after which
