@@ -200,11 +200,7 @@ def _python_loop(scenario, fc, plant, n, out, progress) -> int:
             plant.faults.set(events[ei].motor, events[ei].loss)
             ei += 1
         hil = vehicle_observation(plant)
-        try:
-            obs, controls = controller_step(fc, hil)
-        except ValueError:
-            out.counters[C_REFUSED_STATES] += 1
-            return k
+        obs, controls = controller_step(fc, hil)   # a law's bad output: ValueError, said so
         out.losses[k] = plant.faults.loss
         u_wire = vehicle_step(plant, controls)
         if u_wire is None:

@@ -75,3 +75,38 @@ def test_controller_cli_refuses_unknown_law():
     r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "controller", "--law",
                         "no_such_module:Law"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "cannot import no_such_module" in r.stderr
+
+
+def test_python_law_bad_output_refused(vehicle):
+    """A plain-Python law returning the wrong thing gets a clear error, never reaches compiled
+    code; NaN torques become 0 (no NaN at a motor)."""
+    import math
+    from quadftc_sitl.controllers import AttitudeLaw, AxisModel
+    from quadftc_sitl.controllers.flight import FlightController
+    from quadftc_sitl.core.reference import HoldReference
+    from quadftc_sitl.core.wire import Observation
+
+    class Bad(AttitudeLaw):
+        name, title = "bad", "Bad"
+        out = (1.0, 2.0)
+
+        def reset(self):
+            pass
+
+        def update(self, *a):
+            return self.out
+
+        def internals(self):
+            return {}
+
+    law = Bad(AxisModel.of(vehicle.inertia_kg_m2, vehicle.drag[3:]), 0.001)
+    fc = FlightController(law, vehicle, HoldReference((0.0, 0.0, 0.0), 10.0))
+    obs = Observation(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 10.0, 0.0)
+    for bad in ((1.0, 2.0), ("a", 1, 2), None, (1.0, 2.0, 3.0, 4.0)):
+        law.out = bad
+        with pytest.raises(ValueError, match="three torques"):
+            fc.update(obs)
+    law.out = (math.nan, math.inf, -math.inf)
+    u = fc.update(obs)
+    assert all(math.isfinite(v) for v in u)
+    assert fc.last.torques == (0.0, 0.0, 0.0)   # non-finite torques are dropped, not clipped

@@ -219,7 +219,15 @@ class AttitudeLaw:
         return {k: tuple(r) for k, r in zip(self.INTERNALS, rows)}
 
     def _clip(self, u) -> tuple[float, float, float]:
-        """For plain-Python laws: a finite torque inside what the rotors can make."""
-        tau = np.array([float(v) for v in u], dtype=np.float64)
+        """For plain-Python laws: a finite torque inside what the rotors can make. ValueError
+        for anything but three numbers (never handed on to compiled code)."""
+        try:
+            vals = [float(v) for v in u]
+        except (TypeError, ValueError):
+            raise ValueError(f"{self.name}: update() must return three torques, got {u!r}") \
+                from None
+        if len(vals) != 3:
+            raise ValueError(f"{self.name}: update() must return three torques, got {u!r}")
+        tau = np.array(vals, dtype=np.float64)
         clip_torques(tau, self.torque_limit)
         return tuple(tau.tolist())
