@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 
 class FaultValueError(ValueError):
@@ -23,6 +24,53 @@ def check_fault(motor: int, loss: float) -> None:
         raise FaultValueError(f"motor must be 1..{N_MOTORS} (or 0 for all), got {motor!r}")
     if not isinstance(loss, (int, float)) or not math.isfinite(loss) or not 0.0 <= loss <= 1.0:
         raise FaultValueError(f"loss must be a number in [0, 1], got {loss!r}")
+
+
+# MAV_CMD_INJECT_FAILURE's numbers (MAVLink common.xml FAILURE_UNIT / FAILURE_TYPE), kept here as
+# plain ints so the core needs no MAVLink library.
+FAILURE_UNIT_SYSTEM_MOTOR = 101
+FAILURE_TYPE_OK, FAILURE_TYPE_OFF, FAILURE_TYPE_SLOW = 0, 1, 5
+FAILURE_TYPE_NAMES = {FAILURE_TYPE_OK: "OK", FAILURE_TYPE_OFF: "OFF", FAILURE_TYPE_SLOW: "SLOW"}
+
+
+class FaultRequest(NamedTuple):
+    """A fault asked for by MAV_CMD_INJECT_FAILURE: set ``motor`` (0 = all) to ``loss``."""
+    motor: int
+    loss: float
+    kind: str          # "OK", "OFF" or "SLOW"
+
+
+def parse_inject_failure(unit: float, failure_type: float, instance: float, loss: float,
+                         to_decimal=lambda x: x) -> FaultRequest:
+    """MAV_CMD_INJECT_FAILURE param1..param4 -> the fault, or FaultValueError saying why not.
+
+    param1 unit: only FAILURE_UNIT_SYSTEM_MOTOR (101); param2 type: OK (0) clears, OFF (1) loss 1,
+    SLOW (5) loss = param4 (MAVLink has no loss-of-effectiveness type; "slower than commanded"
+    is the closest); param3 = motor 1..4, 0 = all. A parameter is checked only when the type
+    uses it: param4 is read for SLOW only, so OK/OFF accept anything there (MAVSDK sends NaN,
+    as the command protocol allows for unused parameters); param5..7 are never read.
+    ``to_decimal`` maps the float32 loss to the decimal it was written as (``wire.f32_decimal``).
+    """
+    for i, v in ((1, unit), (2, failure_type), (3, instance)):
+        if not math.isfinite(v):
+            raise FaultValueError(f"param{i} must be finite, got {v!r}")
+    if unit != FAILURE_UNIT_SYSTEM_MOTOR:
+        raise FaultValueError(f"unit {unit:g} unsupported (only {FAILURE_UNIT_SYSTEM_MOTOR} = "
+                              "FAILURE_UNIT_SYSTEM_MOTOR)")
+    if failure_type not in FAILURE_TYPE_NAMES:
+        raise FaultValueError(f"failure type {failure_type:g} unsupported (0 OK, 1 OFF, 5 SLOW "
+                              "with param4 = loss)")
+    if instance != int(instance):
+        raise FaultValueError(f"motor must be 1..{N_MOTORS} (or 0 for all), got {instance:g}")
+    ftype = int(failure_type)
+    if ftype == FAILURE_TYPE_OK:
+        value = 0.0
+    elif ftype == FAILURE_TYPE_OFF:
+        value = 1.0
+    else:
+        value = float(to_decimal(loss))
+    check_fault(int(instance), value)
+    return FaultRequest(int(instance), value, FAILURE_TYPE_NAMES[ftype])
 
 
 class FaultState:

@@ -98,6 +98,29 @@ def quaternion_to_euler(q) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+_F1 = struct.Struct("<f")
+
+
+def f32_decimal(v: float) -> float:
+    """The shortest decimal that a float32 ``v`` is the rounding of (0.2f -> 0.2).
+
+    MAVLink carries command and parameter values as float32, so a loss of 0.2 arrives as
+    0.20000000298. Reading it back as the decimal a person (or a scenario file) wrote keeps a
+    fault injected over MAVLink identical to the scenario's float64 value, hence a flight over
+    UDP identical to ``core.sim.simulate``."""
+    if not math.isfinite(v):
+        return v
+    try:
+        want = _F1.pack(v)
+    except OverflowError:   # not a float32 at all: nothing to undo
+        return v
+    for p in range(1, 10):
+        d = float(f"{v:.{p}g}")
+        if _F1.pack(d) == want:
+            return d
+    return v
+
+
 def _i16(v: float) -> int:
     return max(-32768, min(32767, int(round(v))))
 

@@ -2,7 +2,8 @@
 
 Processes and commands
 ======================
-``quadftc vehicle``     the plant, faults, ground-station endpoint (``vehicle_node.py``)
+``quadftc vehicle``     the plant, faults, ground-station endpoint (``vehicle_node.py``; its jobs
+                       in ``simlink``, ``commands``, ``params``, ``telemetry``, ``failsafe``, ``relay``)
 ``quadftc controller``  one control law behind the sim link (``controller_node.py``)
 ``quadftc run``         both per law, the scenario driven over MAVLink, MCAP, report (``run.py``)
 ``quadftc fault``       MAV_CMD_INJECT_FAILURE by hand against a running vehicle (``fault_cmd.py``)
