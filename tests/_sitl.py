@@ -1,6 +1,9 @@
 """Shared by the tests that fly the SITL: a short lockstep scenario, flights, comparisons, ports."""
 import json
 import socket
+import subprocess
+import sys
+import time
 
 import numpy as np
 
@@ -84,3 +87,49 @@ def free_udp_port():
     port = s.getsockname()[1]
     s.close()
     return port
+
+
+# -- processes and receiving: one helper each -----------------------------------------------
+CLI = [sys.executable, "-m", "quadftc_sitl.cli"]
+
+
+def start_vehicle(*args, sim="udpin:127.0.0.1:0", gcs="none", cmd="none", realtime=False,
+                  quiet=True):
+    """A ``quadftc vehicle`` process; returns (process, {link: url}) once it is READY. Extra
+    ``args`` go on its command line."""
+    v = subprocess.Popen([*CLI, "vehicle", "--sim", sim, "--gcs", gcs, "--cmd", cmd,
+                          *(["--realtime"] if realtime else []), *(["--quiet"] if quiet else []),
+                          *args], stdout=subprocess.PIPE, text=True)
+    line = v.stdout.readline()
+    if not line.startswith("READY"):
+        v.kill()
+        raise RuntimeError(f"vehicle did not start: {line!r}")
+    return v, dict(kv.split("=", 1) for kv in line.split()[1:])
+
+
+def start_controller(sim_url, *args, law="nn_anftsmc", quiet=True):
+    """A ``quadftc controller`` process talking to the vehicle whose sim link is ``sim_url``
+    (the vehicle's ``udpin`` URL is turned into the controller's ``udpout``)."""
+    return subprocess.Popen([*CLI, "controller", "--law", law, "--sim",
+                             sim_url.replace("udpin:", "udpout:"),
+                             *(["--quiet"] if quiet else []), *args],
+                            stdout=subprocess.DEVNULL)
+
+
+def recv(conn, type_, timeout=3.0, cond=lambda m: True):
+    """The first message of ``type_`` (a name or a list) satisfying ``cond`` on a pymavlink
+    connection within ``timeout`` seconds, else None."""
+    end = time.monotonic() + timeout
+    while True:
+        left = end - time.monotonic()
+        if left <= 0:
+            return None
+        m = conn.recv_match(type=type_, blocking=True, timeout=min(left, 0.2))
+        if m is not None and cond(m):
+            return m
+
+
+def command(conn, cmd, *params, confirmation=0, target=(1, 1)):
+    """Send COMMAND_LONG (missing parameters 0)."""
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(*target, cmd, confirmation, *p)

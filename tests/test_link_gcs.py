@@ -81,15 +81,15 @@ def test_heartbeat_and_attitude(gcs):
         assert _recv(gcs, t) is not None, t
 
 
-def _param_list(m):
-    m.mav.param_request_list_send(1, 1)
+def _param_list(m, compid=1):
+    m.mav.param_request_list_send(1, compid)
     got, count = {}, None
     end = time.time() + 4
     while time.time() < end:
         p = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
-        if p is None:
+        if p is None or p.get_srcComponent() != compid:
             continue
-        assert p.get_srcComponent() == 1 and p.param_type == M.MAV_PARAM_TYPE_REAL32
+        assert p.param_type == M.MAV_PARAM_TYPE_REAL32
         got[p.param_index] = (p.param_id, p.param_value)
         count = p.param_count
         if len(got) == count:
@@ -97,29 +97,36 @@ def _param_list(m):
     return got, count
 
 
+CTL = M.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
 def test_params_list_set_and_read_back(gcs):
-    end = time.time() + 5
-    while True:   # the gains appear once the controller has told the vehicle about them
-        got, count = _param_list(gcs)
-        names = {n for n, _ in got.values()}
-        if "NN_LAMBDA1" in names or time.time() > end:
-            break
+    """The vehicle (component 1) lists SIM_* only; the controller is component 191 with its
+    gains, reached through the vehicle as through a router."""
+    got, count = _param_list(gcs)
+    names = {n for n, _ in got.values()}
+    assert count == len(got) == 10 and sorted(got) == list(range(count))
+    assert {"SIM_MOT1_LOSS", "SIM_MOT4_LOSS", "SIM_PAUSE_AT", "SIM_SPEED"} <= names
+    assert _recv(gcs, "HEARTBEAT", cond=lambda x: x.get_srcComponent() == CTL) is not None
+    got, count = _param_list(gcs, CTL)
+    names = {n for n, _ in got.values()}
     assert count == len(got) and sorted(got) == list(range(count))
-    assert {"SIM_MOT1_LOSS", "SIM_MOT4_LOSS", "SIM_PAUSE_AT", "SIM_SPEED", "NN_LAMBDA1",
-            "NN_MU1", "NN_THETA"} <= names
+    assert {"NN_LAMBDA1", "NN_MU1", "NN_THETA"} <= names and not any(
+        n.startswith("SIM_") for n in names)
     assert all(len(n) <= 16 for n in names)
-    gcs.mav.param_set_send(1, 1, b"NN_LAMBDA1", 1.5, M.MAV_PARAM_TYPE_REAL32)
+    gcs.mav.param_set_send(1, CTL, b"NN_LAMBDA1", 1.5, M.MAV_PARAM_TYPE_REAL32)
     p = _recv(gcs, "PARAM_VALUE", cond=lambda x: x.param_id == "NN_LAMBDA1")
     assert p is not None and p.param_value == 1.5 and p.param_count == count
-    gcs.mav.param_request_read_send(1, 1, b"NN_LAMBDA1", -1)
+    gcs.mav.param_request_read_send(1, CTL, b"NN_LAMBDA1", -1)
     p = _recv(gcs, "PARAM_VALUE", cond=lambda x: x.param_id == "NN_LAMBDA1")
     assert p.param_value == 1.5
     idx = p.param_index
-    gcs.mav.param_request_read_send(1, 1, b"", idx)
-    p = _recv(gcs, "PARAM_VALUE", cond=lambda x: x.param_index == idx)
+    gcs.mav.param_request_read_send(1, CTL, b"", idx)
+    p = _recv(gcs, "PARAM_VALUE", cond=lambda x: x.param_index == idx
+              and x.get_srcComponent() == CTL)
     assert p.param_id == "NN_LAMBDA1"
     # a bad value: refused by law.set_param, old value comes back, STATUSTEXT says why
-    gcs.mav.param_set_send(1, 1, b"NN_LAMBDA1", -5.0, M.MAV_PARAM_TYPE_REAL32)
+    gcs.mav.param_set_send(1, CTL, b"NN_LAMBDA1", -5.0, M.MAV_PARAM_TYPE_REAL32)
     msgs = []
     end = time.time() + 3
     while time.time() < end and not any(x.get_type() == "PARAM_VALUE" for x in msgs):
@@ -129,6 +136,10 @@ def test_params_list_set_and_read_back(gcs):
     assert any(x.get_type() == "STATUSTEXT" and "NN_LAMBDA1" in x.text for x in msgs)
     pv = [x for x in msgs if x.get_type() == "PARAM_VALUE"]
     assert pv and pv[0].param_value == 1.5
+    # a gain is not the vehicle's: PARAM_SET to component 1 is refused and says so
+    gcs.mav.param_set_send(1, 1, b"NN_LAMBDA1", 2.0, M.MAV_PARAM_TYPE_REAL32)
+    t = _recv(gcs, "STATUSTEXT", cond=lambda x: "unknown parameter" in x.text)
+    assert t is not None and t.get_srcComponent() == 1
 
 
 def test_fault_inject_clear_and_refusals(gcs):

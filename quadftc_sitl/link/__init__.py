@@ -31,20 +31,28 @@ free   UDP       as 4560 and 14580               ``run`` passes ``udpin:…:0`` 
 flight can be watched in QGroundControl; ``--gcs none`` turns it off. udpout binds no fixed
 port, so it never collides either.
 
-System and component ids (one clean decision)
-=============================================
-The vehicle is the **only** ground-station-facing endpoint: system 1, component 1
-(MAV_COMP_ID_AUTOPILOT1), HEARTBEAT MAV_TYPE_QUADROTOR / MAV_AUTOPILOT_GENERIC. The controller
-process is also 1/1, but only on the private sim link (as PX4 and its simulator are); it never
-talks to a ground station. The controller's gains appear in the vehicle's one parameter list
-(after the SIM_* parameters), so QGroundControl and MAVProxy see one component with one list:
-the vehicle learns the gains with PARAM_REQUEST_LIST on the sim link when the controller's
-HEARTBEAT first arrives, relays a ground station's PARAM_SET for a gain to the controller
-(``law.set_param`` checks it; a refusal answers the old value and a STATUSTEXT) and sends the
-controller's PARAM_VALUE answer to every ground station with the vehicle's index and count.
-The parameter count grows once, when the controller's gains are known (a GCS connecting
-before the controller sees SIM_* only). Also relayed: SET_ATTITUDE_TARGET (raw, sender's ids,
-GCS -> controller), ATTITUDE_TARGET and STATUSTEXT (controller -> GCS).
+System and component ids
+========================
+System 1 has two MAVLink components, as a PX4 vehicle with a companion computer has:
+
+* the **vehicle**, component 1 (MAV_COMP_ID_AUTOPILOT1), HEARTBEAT MAV_TYPE_QUADROTOR /
+  MAV_AUTOPILOT_GENERIC: telemetry, commands, and its own parameter list, SIM_* only (ten
+  entries, fixed: a ground station that asks before any controller is connected gets the
+  complete list, and its count never changes);
+* the **controller**, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER), HEARTBEAT
+  MAV_TYPE_ONBOARD_CONTROLLER / MAV_AUTOPILOT_INVALID (no ground station takes it for a second
+  vehicle: pymavlink, MAVProxy and MAVSDK all skip such heartbeats when looking for one), with
+  its gains as its own parameter list (names from the law's MAVLink prefix, ``NN_LAMBDA1``).
+
+The controller talks only on the private sim link; the vehicle forwards its frames unchanged
+like a MAVLink router (``relay.py``): HEARTBEAT, PARAM_VALUE, COMMAND_ACK, STATUSTEXT to every
+ground-station link, NAMED_VALUE_INT to the telemetry links, ATTITUDE_TARGET in the vehicle's
+stream (rate-limited); and from ground stations to the controller what is addressed to
+component 191, the broadcast parameter requests, and SET_ATTITUDE_TARGET. A ground station
+reads and writes gains with the standard parameter protocol on component 191 (``law.set_param``
+checks a write; a refusal answers the old value and a STATUSTEXT). With a signing key the
+controller obeys only signed frames, so reading its gains then takes a signing ground station.
+A controller restarted with another law is a different parameter list on the same component.
 
 Messages
 ========
@@ -57,13 +65,13 @@ HIL_STATE_QUATERNION     vehicle          controller       every step (lockstep:
 HIL_ACTUATOR_CONTROLS    controller       vehicle          one per state           controls[0..3] in [0, 1], time_usec echoes
                                                                                    the state, flags = LOCKSTEP, mode = SAFETY_ARMED
                                                                                    | CUSTOM_MODE_ENABLED
-HEARTBEAT                controller       vehicle          5 Hz wall               liveness (QUADROTOR, GENERIC)
+HEARTBEAT                controller       vehicle (-> GCS) 5 Hz wall               liveness (ONBOARD_CONTROLLER, INVALID), comp 191
 HEARTBEAT                vehicle          controller       5 Hz wall               liveness, paused or not
 NAMED_VALUE_INT c_*      controller       vehicle (-> GCS) 1 Hz wall               the controller's drop counters, c_denied,
                                                                                    c_stale (older states ignored)
-PARAM_REQUEST_LIST/      vehicle          controller       on connect / relayed    the controller's gains
+PARAM_REQUEST_*/         GCS              vehicle -> ctl   on request              the controller's gains (component 191)
  PARAM_SET
-PARAM_VALUE              controller       vehicle          on request              gain values (relayed on to the GCS)
+PARAM_VALUE              controller       vehicle -> GCS   on request / after set  gain values, the controller's index and count
 ATTITUDE_TARGET          controller       vehicle (-> GCS) 20 Hz of sim time       reference attitude (NED quaternion), rates,
                                                            (GCS: <= 10 Hz wall)    normalised thrust
 STATUSTEXT               controller       vehicle (-> GCS) on events               refused gains/setpoints, "flying"
@@ -91,10 +99,12 @@ NAMED_VALUE_INT "paused" vehicle          GCS, cmd         on pause, then 1 Hz  
 AUTOPILOT_VERSION        vehicle          GCS              on REQUEST_MESSAGE(148) capabilities MAVLINK2 | PARAM_FLOAT |
                                                            / REQUEST_AUTOPILOT_    COMMAND_INT | SET_ATTITUDE_TARGET
                                                            CAPABILITIES (520)
-PARAM_VALUE              vehicle          GCS              on request / after set  SIM_* and the gains, REAL32, count/index
+PARAM_VALUE              vehicle          GCS              on request / after set  SIM_* (10, fixed), REAL32, count/index
 COMMAND_ACK              vehicle          GCS, cmd         every COMMAND_LONG/INT  ACCEPTED / DENIED / UNSUPPORTED (+STATUSTEXT
                                                                                    saying why); a retransmission (confirmation
-                                                                                   > 0) of the last command is ACKed, not re-run
+                                                                                   > 0) of the last command is ACKed, not re-run;
+                                                                                   parameters a command does not use are ignored
+                                                                                   whatever they hold (MAVSDK sends NaN)
 STATUSTEXT               vehicle          GCS, cmd         on events               every fault change, pauses, refusals
 MISSION_COUNT            vehicle          GCS              on MISSION_REQUEST_LIST 0 (no missions: keeps QGC quiet)
 ======================== ================ ================ ======================= =============================================

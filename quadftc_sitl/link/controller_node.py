@@ -1,12 +1,13 @@
-"""``quadftc controller``: one control law behind the sim link (MAVLink system 1, component 1).
+"""``quadftc controller``: one control law behind the sim link (MAVLink system 1, component 191).
 
 Built like ``core.sim.build_controller`` (nominal vehicle model from the vehicle file, reference
 from the scenario). Per HIL_STATE_QUATERNION it steps the law once (``core.sim.controller_step``)
 and answers HIL_ACTUATOR_CONTROLS echoing the state's time_usec; a repeated state (same
 time_usec: the vehicle re-sent it after a timeout) is answered from the cache *without* stepping
-the law again, which keeps lockstep deterministic. It never talks to a ground station itself:
-the vehicle relays its gain parameters, SET_ATTITUDE_TARGET, ATTITUDE_TARGET and STATUSTEXT
-(see ``link/__init__.py``).
+the law again, which keeps lockstep deterministic. It is its own MAVLink component
+(MAV_COMP_ID_ONBOARD_COMPUTER, HEARTBEAT MAV_TYPE_ONBOARD_CONTROLLER / MAV_AUTOPILOT_INVALID)
+with its own parameter list, its gains; it talks only on the sim link and the vehicle forwards
+its frames to and from the ground stations like a MAVLink router (``relay.py``).
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from .options import (OptionError, add_controller_link_args, impair_from_args, k
                       timeout_s)
 
 M = mavlink
-SYSID, COMPID = 1, 1
+SYSID, COMPID = 1, M.MAV_COMP_ID_ONBOARD_COMPUTER   # relay.CTL_COMPID
 LAW_CHOICES = ("nn_anftsmc", "anftsmc", "smc", "asmc")
 PARAM_PREFIX = {"nn_anftsmc": "NN", "anftsmc": "ANF", "smc": "SMC", "asmc": "ASMC"}
 MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -215,8 +216,27 @@ class ControllerNode(NodeBase):
                         % tuple(math.degrees(a) for a in (roll, pitch, yaw)))
 
     # -- dispatch -------------------------------------------------------------------------
+    @staticmethod
+    def for_us(m, broadcast: bool = True) -> bool:
+        """Addressed to this component (or, with ``broadcast``, to every component)."""
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        return ts in (0, SYSID) and (tc == COMPID or (broadcast and tc == 0))
+
     def handle(self, m) -> None:
         t = m.get_type()
+        if t == "SET_ATTITUDE_TARGET":   # for the vehicle's attitude loop: ours
+            self.handle_setpoint(m)
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            # only those addressed to us: a broadcast command is the vehicle's to answer
+            if self.for_us(m, broadcast=False):
+                self.sim.send(M.MAVLink_command_ack_message(
+                    m.command, M.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(),
+                    m.get_srcComponent()), self.last_ns)
+            return
+        if not self.for_us(m):
+            return
         if t == "PARAM_REQUEST_LIST":
             for i in range(len(self.name_list)):
                 self.send_param(i)
@@ -229,12 +249,6 @@ class ControllerNode(NodeBase):
                 self.send_param(i)
         elif t == "PARAM_SET":
             self.handle_param_set(m)
-        elif t == "SET_ATTITUDE_TARGET":
-            self.handle_setpoint(m)
-        elif t in ("COMMAND_LONG", "COMMAND_INT"):
-            self.sim.send(M.MAVLink_command_ack_message(m.command, M.MAV_RESULT_UNSUPPORTED, 0, 0,
-                                                        m.get_srcSystem(), m.get_srcComponent()),
-                          self.last_ns)
 
     # -- robustness: link guard, signing, impairment, vehicle watch ------------------------
     vehicle_lost = False
@@ -315,8 +329,9 @@ class ControllerNode(NodeBase):
                 "impair": self.sim.impair.stats() if self.sim.impair is not None else None}
 
     def heartbeat(self) -> None:
-        self.sim.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC,
-                                                  MODE, 0, M.MAV_STATE_ACTIVE, 3), self.last_ns)
+        self.sim.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                  M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  M.MAV_STATE_ACTIVE, 3), self.last_ns)
 
     def run(self) -> int:
         self.install_signals()

@@ -66,18 +66,19 @@ class GroundScript:
         msgs = self.ep.recv(self.sim_ns())
         for m in msgs:
             t = m.get_type()
+            ours = (m.get_srcSystem(), m.get_srcComponent()) == tuple(self.target)
             if t == "STATUSTEXT":
                 self._statustext(m)
-            elif t == "PARAM_VALUE":
+            elif t == "PARAM_VALUE" and ours:   # not another component's list
                 n = param_name(m)
                 self.params[n] = m.param_value
                 self.param_count = m.param_count
                 self.param_index[m.param_index] = n
             elif t == "NAMED_VALUE_INT" and param_name_of(m) == "paused":
                 self.paused_step = m.value
-            elif t == "HEARTBEAT" and m.get_srcComponent() == self.target[1]:
+            elif t == "HEARTBEAT" and ours:
                 self.heartbeat = m
-            elif t == "COMMAND_ACK":
+            elif t == "COMMAND_ACK" and ours:
                 self.acks.append(m)
         return msgs
 

@@ -1,20 +1,33 @@
-"""What passes between the controller and the ground stations through the vehicle.
+"""The vehicle as a MAVLink router between the controller and the ground stations.
 
-The controller talks only on the sim link. What it says that a ground station should see
-(STATUSTEXT, its counters as NAMED_VALUE_INT, the ATTITUDE_TARGET it flies to, its gain
-parameters) is passed on here, and what a ground station sends it (SET_ATTITUDE_TARGET,
-PARAM_SET of a gain) is passed to it.
+The controller is its own MAVLink component: system 1, component 191
+(MAV_COMP_ID_ONBOARD_COMPUTER), HEARTBEAT MAV_TYPE_ONBOARD_CONTROLLER / MAV_AUTOPILOT_INVALID
+(so no ground station takes it for a second vehicle), with its own parameter list (its gains).
+It talks only on the sim link; the vehicle forwards its frames unchanged (raw bytes, its ids
+and signature), as a MAVLink router does:
+
+* controller -> every ground-station link: HEARTBEAT, PARAM_VALUE, COMMAND_ACK, STATUSTEXT;
+  NAMED_VALUE_INT (its counters) on the telemetry links; ATTITUDE_TARGET is kept and sent in
+  the vehicle's telemetry stream (rate-limited: the controller makes 20 per simulated second).
+* ground station -> controller: whatever is addressed to component 191, and the broadcast
+  (component 0) parameter requests (both components answer, as the parameter protocol says),
+  and SET_ATTITUDE_TARGET for the vehicle (the attitude loop is the controller's).
+
+So the vehicle's own list (SIM_*) is complete and fixed from a ground station's first request,
+whether or not a controller is connected yet, and the gains are read and written with the
+standard protocol on the controller's component.
 """
 from __future__ import annotations
 
-import time
-
 from pymavlink.dialects.v20 import common as mavlink
 
-from .transport import param_name
-
 M = mavlink
-REAL32 = M.MAV_PARAM_TYPE_REAL32
+CTL_COMPID = M.MAV_COMP_ID_ONBOARD_COMPUTER
+# controller -> ground stations, unchanged
+TO_ALL = {"HEARTBEAT", "PARAM_VALUE", "COMMAND_ACK", "STATUSTEXT"}
+TO_TELEMETRY = {"NAMED_VALUE_INT"}
+# broadcast requests the controller answers too
+BROADCAST_TO_CONTROLLER = {"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ"}
 
 
 class ControllerRelay:
@@ -22,79 +35,40 @@ class ControllerRelay:
         self.node = node
         self.seen = False                       # a HEARTBEAT from a controller has come
         self.last_attitude_target: bytes | None = None
-        self.params: dict[int, tuple[str, float]] = {}
-        self.count: int | None = None
-        self.name_index: dict[str, int] = {}
-        self.requested = 0.0
-
-    # -- the controller's gains in the vehicle's list ------------------------------------
-    def complete(self) -> bool:
-        return self.count is not None and len(self.params) == self.count
-
-    def forget(self) -> None:
-        """A controller reconnected (maybe another law): learn its gains again."""
-        self.params.clear()
-        self.name_index.clear()
-        self.count = None
-        self.requested = 0.0
+        self.to_gcs = 0                         # frames forwarded each way
+        self.to_controller = 0
 
     def handle(self, m) -> None:
+        """A message from the controller (other than the per-step answer)."""
         n = self.node
         t = m.get_type()
-        if t == "HEARTBEAT":
-            if not self.seen:
-                self.seen = True
-                n.statustext(M.MAV_SEVERITY_INFO, "controller connected")
-            if not self.complete() and time.monotonic() - self.requested > 1.0:
-                self.requested = time.monotonic()
-                n.sim.send(M.MAVLink_param_request_list_message(n.sysid, n.compid), n.sim_ns)
-        elif t == "PARAM_VALUE":
-            name = param_name(m)
-            was_complete = self.complete()
-            if self.count is None or m.param_count != self.count:
-                if self.count is not None and was_complete:
-                    self.params.clear()
-                self.count = m.param_count
-            if 0 <= m.param_index < m.param_count:
-                self.params[m.param_index] = (name, float(m.param_value))
-                self.name_index[name] = m.param_index
-            if was_complete and name in self.name_index:
-                # an answer to a relayed PARAM_SET: every ground station learns the value
-                n.send_param(n.params.count() + self.name_index[name], n.gcs)
-            elif self.complete() and not was_complete:
-                n.log(f"controller has {self.count} gain parameters")
-        elif t == "STATUSTEXT":
+        if t == "HEARTBEAT" and not self.seen:
+            self.seen = True
+            n.statustext(M.MAV_SEVERITY_INFO, "controller connected")
+        if t in TO_ALL or t in TO_TELEMETRY:
             buf = bytes(m.get_msgbuf())
             for ep in n.gcs:
-                ep.send_bytes(buf, n.sim_ns)
+                if t in TO_ALL or ep.telemetry:
+                    ep.send_bytes(buf, n.sim_ns)
+                    self.to_gcs += 1
         elif t == "ATTITUDE_TARGET":
             self.last_attitude_target = bytes(m.get_msgbuf())
-        elif t == "NAMED_VALUE_INT":   # the controller's counters (c_*): on to the GCS stream
-            buf = bytes(m.get_msgbuf())
-            for ep in n.gcs:
-                if ep.telemetry:
-                    ep.send_bytes(buf, n.sim_ns)
         elif t == "HIL_ACTUATOR_CONTROLS":
             n.stale += 1
 
-    def gain(self, i: int) -> tuple[str, float] | None:
-        if self.complete() and 0 <= i < self.count:
-            return self.params[i]
-        return None
+    def for_controller(self, m) -> bool:
+        """Is a ground station's message (also) for the controller?"""
+        ts = getattr(m, "target_system", None)
+        if ts is None or ts not in (0, self.node.sysid):
+            return False
+        tc = getattr(m, "target_component", 0)
+        t = m.get_type()
+        if t == "SET_ATTITUDE_TARGET":
+            return tc in (0, self.node.compid, CTL_COMPID)
+        return tc == CTL_COMPID or (tc == 0 and t in BROADCAST_TO_CONTROLLER)
 
-    def gain_index(self, name: str) -> int | None:
-        return self.name_index.get(name) if self.complete() else None
-
-    def gain_count(self) -> int:
-        return self.count if self.complete() else 0
-
-    def set_gain(self, name: str, value: float) -> None:
-        # The controller owns its gains: relay, it answers PARAM_VALUE (new or old value).
+    def forward(self, m) -> None:
+        """A ground station's message to the controller, unchanged (the controller checks it)."""
         n = self.node
-        n.sim.send(M.MAVLink_param_set_message(n.sysid, n.compid, name.encode(), value, REAL32),
-                   n.sim_ns)
-
-    def to_controller(self, m) -> None:
-        """A ground station's message for the controller, routed unchanged (raw bytes, the
-        sender's ids); the controller checks it."""
-        self.node.sim.send_bytes(bytes(m.get_msgbuf()), self.node.sim_ns)
+        n.sim.send_bytes(bytes(m.get_msgbuf()), n.sim_ns)
+        self.to_controller += 1

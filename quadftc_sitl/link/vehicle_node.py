@@ -11,7 +11,8 @@ pass every 5 ms that serves the ground stations. The jobs are split the way PX4 
 * ``params.py``    the parameter table (SIM_*);
 * ``telemetry.py`` one builder per message, and the stream's schedule;
 * ``failsafe.py``  controller lost / back, and the failsafe motor command;
-* ``relay.py``     what passes between the controller and the ground stations.
+* ``relay.py``     the vehicle as a router between the controller's MAVLink component and
+                   the ground stations.
 
 Ground-station links: ``--gcs`` (default ``udpout:127.0.0.1:14550``, with the telemetry stream)
 and ``--cmd`` (without it, for scripts; ``quadftc run`` drives it). See ``link/__init__.py`` for
@@ -203,32 +204,18 @@ class VehicleNode(NodeBase):
         self.paused = False
         self.rt_base = None
 
-    # -- parameters -----------------------------------------------------------------------
-    def param_count(self) -> int:
-        return self.params.count() + self.relay.gain_count()
-
-    def param_by_index(self, i: int) -> tuple[str, float] | None:
-        p = self.params.by_index(i)
-        return p if p is not None else self.relay.gain(i - self.params.count())
-
-    def param_index(self, name: str) -> int | None:
-        i = self.params.index(name)
-        if i is not None:
-            return i
-        j = self.relay.gain_index(name)
-        return None if j is None else self.params.count() + j
-
+    # -- parameters (the vehicle component's: SIM_*, a fixed list) -------------------------
     def send_param(self, i: int, eps) -> None:
-        p = self.param_by_index(i)
+        p = self.params.by_index(i)
         if p is None:
             return
-        msg = M.MAVLink_param_value_message(p[0].encode(), p[1], REAL32, self.param_count(), i)
+        msg = M.MAVLink_param_value_message(p[0].encode(), p[1], REAL32, self.params.count(), i)
         for ep in eps:
             ep.send(msg, self.sim_ns)
 
     def announce_param(self, name: str) -> None:
         """A parameter changed: every ground station hears its new value."""
-        self.send_param(self.param_index(name), self.gcs)
+        self.send_param(self.params.index(name), self.gcs)
 
     def handle_param_set(self, ep, m) -> None:
         name = param_name(m)
@@ -239,8 +226,6 @@ class VehicleNode(NodeBase):
                 self.refusals += 1
                 self.statustext(M.MAV_SEVERITY_ERROR, f"{name} not set: {why}", [ep])
             self.announce_param(name)
-        elif self.relay.gain_index(name) is not None:
-            self.relay.set_gain(name, value)
         else:
             self.refusals += 1
             self.statustext(M.MAV_SEVERITY_ERROR, f"PARAM_SET: unknown parameter {name!r}", [ep])
@@ -252,19 +237,16 @@ class VehicleNode(NodeBase):
             getattr(m, "target_component", 0) in (0, COMPID)
 
     def _param_request_list(self, ep, m) -> None:
-        for i in range(self.param_count()):
+        for i in range(self.params.count()):
             self.send_param(i, [ep])
 
     def _param_request_read(self, ep, m) -> None:
-        i = m.param_index if m.param_index >= 0 else self.param_index(param_name(m))
+        i = m.param_index if m.param_index >= 0 else self.params.index(param_name(m))
         if i is not None:
             self.send_param(i, [ep])
 
     def _command(self, ep, m) -> None:
         self.commands.handle(self, ep, m)
-
-    def _set_attitude_target(self, ep, m) -> None:
-        self.relay.to_controller(m)
 
     def _mission_request_list(self, ep, m) -> None:
         ep.send(M.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), 0,
@@ -276,11 +258,12 @@ class VehicleNode(NodeBase):
         "PARAM_SET": handle_param_set,
         "COMMAND_LONG": _command,
         "COMMAND_INT": _command,
-        "SET_ATTITUDE_TARGET": _set_attitude_target,
         "MISSION_REQUEST_LIST": _mission_request_list,
     }
 
     def handle_gcs(self, ep, m) -> None:
+        if self.relay.for_controller(m):   # as a router: on to the controller's component
+            self.relay.forward(m)
         h = self.GCS_HANDLERS.get(m.get_type())
         if h is not None and self._for_us(m):
             h(self, ep, m)
@@ -349,7 +332,6 @@ class VehicleNode(NodeBase):
                 self.statustext(M.MAV_SEVERITY_NOTICE, f"Controller reconnected at "
                                 f"t={self.plant.t:.3f}s: flight resumes")
                 self.telemetry.soon(M.MAVLINK_MSG_ID_HEARTBEAT)
-                self.relay.forget()   # maybe another law: learn its gains again
         if now >= self.next_sig_notice:
             self.next_sig_notice = now + 1.0
             n = sum(x.sig_notice() for x in self.guards())
