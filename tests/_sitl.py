@@ -129,6 +129,12 @@ def recv(conn, type_, timeout=3.0, cond=lambda m: True):
             return m
 
 
+def drain(conn):
+    """Drop what a pymavlink connection has received so far (answers come after this)."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+
+
 def command(conn, cmd, *params, confirmation=0, target=(1, 1)):
     """Send COMMAND_LONG (missing parameters 0)."""
     p = [float(x) for x in params] + [0.0] * (7 - len(params))

@@ -116,8 +116,10 @@ the current step.
 Commands the vehicle executes: MAV_CMD_INJECT_FAILURE (420), MAV_CMD_DO_PAUSE_CONTINUE (193;
 param1 0 pause, 1 continue), MAV_CMD_REQUEST_MESSAGE (512), MAV_CMD_REQUEST_AUTOPILOT_
 CAPABILITIES (520), MAV_CMD_GET_HOME_POSITION (410; HOME_POSITION, PX4 SITL's home),
-MAV_CMD_SET_MESSAGE_INTERVAL (511), MAV_CMD_COMPONENT_ARM_DISARM (400;
-always armed: arm ACCEPTED, disarm DENIED). Anything else: UNSUPPORTED + STATUSTEXT.
+MAV_CMD_SET_MESSAGE_INTERVAL (511; µs, 0 default, -1 off), MAV_CMD_GET_MESSAGE_INTERVAL (510;
+answered with MESSAGE_INTERVAL), MAV_CMD_COMPONENT_ARM_DISARM (400; always armed: arm ACCEPTED,
+disarm DENIED). Anything else: UNSUPPORTED + STATUSTEXT. The table is ``commands.py``: each
+command names the parameters it reads; the others are ignored whatever they hold.
 
 Faults: MAV_CMD_INJECT_FAILURE
 ==============================

@@ -10,7 +10,11 @@ commands that answer with a message (REQUEST_MESSAGE, ...).
 :class:`CommandServer` is the protocol around the table: COMMAND_LONG and COMMAND_INT alike,
 COMMAND_ACK to the sender, STATUSTEXTs raised by the handler after the ACK, and a command
 re-sent with ``confirmation`` > 0 (its ACK was lost) ACKed again with the first result but not
-run twice.
+run twice. A retransmission is the same command (source, id, all seven parameters) as the last
+one run, with nothing else from that source in between: a PARAM_SET or another command from it
+ends the window, so an identical command sent afresh after a parameter write (the run driver's
+"continue" after setting the next SIM_PAUSE_AT, its first copy lost) is run, not mistaken for
+a copy of the previous one.
 """
 from __future__ import annotations
 
@@ -88,6 +92,15 @@ def set_message_interval(node, p, ep) -> Outcome:
     return Outcome(A)
 
 
+def get_message_interval(node, p, ep) -> Outcome:
+    """param1 message id -> MESSAGE_INTERVAL (µs; -1 off), as PX4 answers it."""
+    mid = p[0]
+    if mid != int(mid) or not node.telemetry.streamed(int(mid)):
+        return Outcome(D, f"GET_MESSAGE_INTERVAL denied: message {mid!r} not streamed")
+    msg = M.MAVLink_message_interval_message(int(mid), int(node.telemetry.interval_us(int(mid))))
+    return Outcome(A, after=lambda: ep.send(msg, node.sim_ns))
+
+
 def arm_disarm(node, p, ep) -> Outcome:
     if p[0] == 1:
         return Outcome(A)
@@ -105,6 +118,7 @@ COMMANDS: dict[int, Command] = {
     M.MAV_CMD_GET_HOME_POSITION: Command("GET_HOME_POSITION", (), get_home_position),
     M.MAV_CMD_SET_MESSAGE_INTERVAL: Command("SET_MESSAGE_INTERVAL", (0, 1),
                                             set_message_interval),
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: Command("GET_MESSAGE_INTERVAL", (0,), get_message_interval),
     M.MAV_CMD_COMPONENT_ARM_DISARM: Command("COMPONENT_ARM_DISARM", (0,), arm_disarm),
 }
 
@@ -122,6 +136,11 @@ class CommandServer:
         self.last: tuple | None = None   # (key, result) of the last command run
         self.runs = 0                    # commands run (a confirmed re-send is not)
         self.reacks = 0                  # re-sends answered with the first ACK
+
+    def forget(self, src: tuple[int, int]) -> None:
+        """Something else came from ``src`` (a PARAM_SET): its next command is a new one."""
+        if self.last is not None and self.last[0][:2] == src:
+            self.last = None
 
     def outcome(self, node, cmd: int, p, ep) -> Outcome:
         c = self.table.get(cmd)

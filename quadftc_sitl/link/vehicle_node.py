@@ -218,6 +218,7 @@ class VehicleNode(NodeBase):
         self.send_param(self.params.index(name), self.gcs)
 
     def handle_param_set(self, ep, m) -> None:
+        self.commands.forget((m.get_srcSystem(), m.get_srcComponent()))
         name = param_name(m)
         value = float(m.param_value)
         if self.params.index(name) is not None:
