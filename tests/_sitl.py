@@ -94,12 +94,12 @@ CLI = [sys.executable, "-m", "quadftc_sitl.cli"]
 
 
 def start_vehicle(*args, sim="udpin:127.0.0.1:0", gcs="none", cmd="none", realtime=False,
-                  quiet=True):
+                  quiet=True, env=None):
     """A ``quadftc vehicle`` process; returns (process, {link: url}) once it is READY. Extra
     ``args`` go on its command line."""
     v = subprocess.Popen([*CLI, "vehicle", "--sim", sim, "--gcs", gcs, "--cmd", cmd,
                           *(["--realtime"] if realtime else []), *(["--quiet"] if quiet else []),
-                          *args], stdout=subprocess.PIPE, text=True)
+                          *args], stdout=subprocess.PIPE, text=True, env=env)
     line = v.stdout.readline()
     if not line.startswith("READY"):
         v.kill()

@@ -15,7 +15,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from _sitl import free_udp_port
+from _sitl import free_udp_port, start_vehicle
 
 from quadftc_sitl.core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG
 
@@ -27,13 +27,10 @@ def links():
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                      source_component=190)
-    v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",
-                          "udpin:127.0.0.1:0", "--gcs", f"udpout:127.0.0.1:{port}", "--cmd",
-                          "udpin:127.0.0.1:0", "--realtime", "--quiet"],
-                         stdout=subprocess.PIPE, text=True)
+    v, urls = start_vehicle(gcs=f"udpout:127.0.0.1:{port}", cmd="udpin:127.0.0.1:0",
+                            realtime=True)
     cmd = None
     try:
-        urls = dict(kv.split("=", 1) for kv in v.stdout.readline().split()[1:])
         cmd = mavutil.mavlink_connection(urls["cmd"].replace("udpin", "udpout"),
                                          source_system=254, source_component=190)
         assert gcs.wait_heartbeat(timeout=10) is not None

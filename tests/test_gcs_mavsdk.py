@@ -7,8 +7,6 @@ own component (191) with its gains, reached through the vehicle as through a MAV
 Failure.inject fills the unused parameters with NaN, which the vehicle ignores (PX4 does too).
 """
 import math
-import subprocess
-import sys
 import time
 
 import pytest

@@ -1,13 +1,11 @@
 """A pymavlink ground station on 127.0.0.1 against real vehicle + controller processes."""
 import math
-import subprocess
-import sys
 import time
 
 import pytest
 from pymavlink import mavutil
 
-from _sitl import free_udp_port
+from _sitl import free_udp_port, recv, start_controller, start_vehicle
 
 M = mavutil.mavlink
 
@@ -18,14 +16,9 @@ def gcs():
     # bind first: the vehicle's udpout then always reaches us
     m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
                                    source_component=190)
-    v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",
-                          "udpin:127.0.0.1:0", "--gcs", f"udpout:127.0.0.1:{port}", "--cmd",
-                          "udpin:127.0.0.1:0", "--realtime", "--quiet"],
-                         stdout=subprocess.PIPE, text=True)
-    urls = dict(kv.split("=", 1) for kv in v.stdout.readline().split()[1:])
-    c = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "controller", "--law",
-                          "nn_anftsmc", "--quiet", "--sim",
-                          urls["sim"].replace("udpin", "udpout")], stdout=subprocess.DEVNULL)
+    v, urls = start_vehicle(gcs=f"udpout:127.0.0.1:{port}", cmd="udpin:127.0.0.1:0",
+                            realtime=True)
+    c = start_controller(urls["sim"])
     try:
         yield m
     finally:
@@ -36,13 +29,7 @@ def gcs():
         m.close()
 
 
-def _recv(m, type_, timeout=3.0, cond=lambda x: True):
-    end = time.time() + timeout
-    while time.time() < end:
-        x = m.recv_match(type=type_, blocking=True, timeout=max(0.01, end - time.time()))
-        if x is not None and cond(x):
-            return x
-    return None
+_recv = recv
 
 
 def _command(m, cmd, *params, also=()):

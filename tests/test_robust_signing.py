@@ -7,8 +7,6 @@ the sim link all-signed) equals the unsigned one, and attackers without the key,
 commands during it, change nothing. The key is nowhere in the recording."""
 import os
 import random
-import subprocess
-import sys
 import threading
 import time
 
@@ -16,7 +14,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from _sitl import assert_recording_complete, assert_same_flight, stats_of, write_scenario
+from _sitl import assert_recording_complete, assert_same_flight, start_vehicle, stats_of, \
+    write_scenario
 from quadftc_sitl.link import signing
 from quadftc_sitl.link.options import LinkOptions
 from quadftc_sitl.link.run import Flight, run_flights
@@ -99,11 +98,7 @@ def _loss(m, motor):
 @pytest.fixture
 def keyed_vehicle():
     env = dict(os.environ, QUADFTC_SIGNING_KEY=KEY_HEX)
-    v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",
-                          "udpin:127.0.0.1:0", "--gcs", "none", "--cmd", "udpin:127.0.0.1:0",
-                          "--start-paused", "--quiet"], stdout=subprocess.PIPE, text=True,
-                         env=env)
-    urls = dict(kv.split("=", 1) for kv in v.stdout.readline().split()[1:])
+    v, urls = start_vehicle("--start-paused", cmd="udpin:127.0.0.1:0", env=env)
     yield int(urls["cmd"].rsplit(":", 1)[1])
     v.terminate()
     assert v.wait(timeout=10) == 0

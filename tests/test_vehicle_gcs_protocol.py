@@ -18,7 +18,6 @@ from _sitl import command, drain, free_udp_port, recv, start_controller, start_v
     write_scenario
 
 from quadftc_sitl.core.faults import FaultValueError, parse_inject_failure
-from quadftc_sitl.core.vehicle import DEFAULT_VEHICLE, load_vehicle
 from quadftc_sitl.core.wire import f32_decimal
 from quadftc_sitl.link.commands import COMMANDS
 
