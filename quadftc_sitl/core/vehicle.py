@@ -126,6 +126,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
         motors.append(Motor(id=mt.integer("id", lo=1, hi=4), x_m=mt.number("x_m"),
                             y_m=mt.number("y_m"), spin=mt.string("spin", choices=("cw", "ccw"))))
         mt.done()
+    t.raw("sensors", None)   # the sensor model's table: read by core.sensors.sensor_model
     t.done()
     if sorted(m.id for m in motors) != [1, 2, 3, 4]:
         raise ConfigError(f"{path}: key 'motor': needs exactly four motors with ids 1, 2, 3, 4 "

@@ -400,11 +400,26 @@ def register(sub) -> None:
     p.add_argument("--no-record-internals", dest="record_internals", action="store_false",
                    help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--px4", default=None, metavar="tcp:HOST:PORT",
+                   help="be a PX4-style autopilot instead: connect to a PX4-style simulator "
+                        "(quadftc vehicle --px4, jMAVSim, Gazebo) and answer each HIL_SENSOR "
+                        "(see quadftc_sitl/link/px4_autopilot.py)")
+    p.add_argument("--state", default="estimate", choices=("estimate", "truth"),
+                   help="--px4: what the law sees: the estimator's attitude (default) or "
+                        "HIL_STATE_QUATERNION ground truth")
+    p.add_argument("--alt-source", default="baro", choices=("baro", "gps"),
+                   help="--px4 --state estimate: altitude from the barometer or HIL_GPS")
+    p.add_argument("--rate-hz", type=float, default=None,
+                   help="--px4: the simulator's sensor rate = the law's rate (default: the "
+                        "vehicle file's [sensors] imu_rate_hz)")
     add_controller_link_args(p)
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
+    if args.px4:
+        from .px4_autopilot import main as px4_main
+        return px4_main(args)
     scenario = load_scenario(resolve_scenario(args.scenario))
     tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)

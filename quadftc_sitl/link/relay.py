@@ -45,7 +45,9 @@ class ControllerRelay:
         if t == "HEARTBEAT" and not self.seen:
             self.seen = True
             n.statustext(M.MAV_SEVERITY_INFO, "controller connected")
-        if t in TO_ALL or t in TO_TELEMETRY:
+        if (m.get_srcSystem(), m.get_srcComponent()) == (n.sysid, n.compid):
+            pass   # a PX4 autopilot on the sim link has our ids: never forwarded as ours
+        elif t in TO_ALL or t in TO_TELEMETRY:
             buf = bytes(m.get_msgbuf())
             for ep in n.gcs:
                 if t in TO_ALL or ep.telemetry:

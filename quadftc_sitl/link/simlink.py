@@ -41,12 +41,22 @@ class SimLink:
     def connected(self) -> bool:
         return self.ep.peer is not None
 
+    def frame_due(self, step_index: int) -> bool:
+        return True   # a state every step
+
     def send_state(self, plant) -> HilState:
         """The state before step k, as HIL_STATE_QUATERNION carries it; sent, and returned
         (``resend`` sends it again)."""
         hil = vehicle_observation(plant)
         self.ep.send_fields(HIL_STATE_QUATERNION, hil.fields(), hil.time_usec * 1000)
         return hil
+
+    @staticmethod
+    def answers(m, awaited_us: int) -> bool:
+        return m.time_usec == awaited_us
+
+    def handle(self, m, node) -> bool:
+        return False   # nothing of the controller's is the link's own business
 
     def resend(self, hil: HilState) -> None:
         self.ep.send_fields(HIL_STATE_QUATERNION, hil.fields(), hil.time_usec * 1000)

@@ -165,7 +165,7 @@ class Endpoint:
     """One MAVLink link over UDP or TCP, with its own sequence numbers and parser."""
 
     def __init__(self, url: str, link: str, tap: Tap, src_system: int = 1, src_component: int = 1,
-                 telemetry: bool = True):
+                 telemetry: bool = True, connect_timeout_s: float = 10.0):
         self.kind, self.host, self.port = parse_url(url)
         self.link = LINK_ID[link]
         self.name = link
@@ -195,7 +195,7 @@ class Endpoint:
             self.listener.setblocking(False)
             self.port = self.listener.getsockname()[1]
         else:  # tcp client: connect, retrying for a while (the server may start later)
-            deadline = time.monotonic() + 10.0
+            deadline = time.monotonic() + connect_timeout_s
             while True:
                 try:
                     self.sock = socket.create_connection((self.host, self.port), timeout=1.0)

@@ -40,6 +40,7 @@ from .options import (OptionError, add_vehicle_link_args, impair_from_args, key_
                       timeout_s)
 from .params import ParamTable
 from .relay import ControllerRelay
+from .px4link import Px4SimLink
 from .simlink import HIL_ACTUATOR_CONTROLS, SimLink
 from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
@@ -55,7 +56,7 @@ class VehicleNode(NodeBase):
                  tap: Tap, lockstep: bool = True, speed: float = 1.0, start_paused: bool = False,
                  pause_at: float = -1.0, timeout_ms: float = 50.0, quiet: bool = False,
                  spin_us: float = 0.0, key: bytes | None = None, impair: dict | None = None,
-                 ctl_timeout_s: float = 0.5):
+                 ctl_timeout_s: float = 0.5, px4_url: str | None = None):
         self.sysid, self.compid = SYSID, COMPID
         self.scenario = scenario
         self.plant = build_plant(scenario)
@@ -76,7 +77,11 @@ class VehicleNode(NodeBase):
         # one Verifier, so a frame replayed onto another link is refused too), signing of
         # everything sent, ``impair`` on the sim link's sends (link/guard.py)
         self.signing_on = key is not None
-        self.simlink = SimLink(sim_url, tap, SYSID, COMPID, key, impair, ctl_timeout_s)
+        self.px4 = px4_url is not None
+        if self.px4:   # PX4's simulator protocol over TCP (px4link.py); lockstep only
+            self.simlink = Px4SimLink(px4_url, tap, SYSID, COMPID, key, self.plant, self.dt)
+        else:
+            self.simlink = SimLink(sim_url, tap, SYSID, COMPID, key, impair, ctl_timeout_s)
         self.sim = self.simlink.ep
         ver = self.simlink.ep.guard.verifier
         self.gcs = [Endpoint(u, link, tap, SYSID, COMPID, telemetry=tel)
@@ -178,6 +183,8 @@ class VehicleNode(NodeBase):
             self._record_faults()
 
     def set_lockstep(self, on: bool) -> None:
+        if self.px4 and not on:
+            raise ValueError("the PX4 simulator link runs in lockstep only")
         self.lockstep = on
         self.rt_base = None
 
@@ -386,7 +393,8 @@ class VehicleNode(NodeBase):
     def _handle_sim_msgs(self, msgs) -> None:
         for m in msgs:
             try:
-                self.relay.handle(m)
+                if not self.simlink.handle(m, self):
+                    self.relay.handle(m)
             except Exception as e:
                 self._handler_error(e)
 
@@ -401,10 +409,14 @@ class VehicleNode(NodeBase):
         self._handle_sim_msgs(self.sim.recv(self.sim_ns))
 
     def lockstep_step(self) -> None:
-        plant, sim = self.plant, self.sim
+        plant, sim, link = self.plant, self.sim, self.simlink
+        if not link.frame_due(plant.step_index):
+            plant.step(None)   # between sensor frames (PX4 link): the frame's command, held
+            self.steps_lockstep += 1
+            return
         sim.spin_s = self.spin_s
-        hil = self.simlink.send_state(plant)
-        awaited = hil.time_usec
+        frame = link.send_state(plant)
+        awaited = plant.time_usec
         ns = awaited * 1000
         mono = time.monotonic
         deadline = mono() + self.timeout_s
@@ -416,15 +428,15 @@ class VehicleNode(NodeBase):
                 if self.paused or self.stop or not self.lockstep:
                     return   # state k is sent again on resume; the controller answers from cache
             if now >= deadline:
-                self.resends += 1
-                self.simlink.resend(hil)
+                self.resends += not self.px4   # (TCP: only a new peer gets the frame again)
+                link.resend(frame)
                 deadline = now + self.timeout_s
                 continue
             if not sim.wait(min(deadline, self.next_hk) - now):
                 continue
             for m in sim.recv(ns):
                 if m.get_msgId() == HIL_ACTUATOR_CONTROLS:   # not m.id: a field
-                    if m.time_usec == awaited and controls is None:
+                    if controls is None and link.answers(m, awaited):
                         controls = m.controls
                     else:
                         self.stale += 1
@@ -541,6 +553,11 @@ def add_vehicle_args(p) -> None:
                    "vehicle, mismatch, disturbance, initial state; default scenario2)")
     p.add_argument("--sim", default="udpin:127.0.0.1:4560",
                    help="link to the controller (default udpin:127.0.0.1:4560)")
+    p.add_argument("--px4", nargs="?", const="tcpin:127.0.0.1:4560", default=None,
+                   metavar="URL", help="be a PX4-style simulator instead: listen on TCP "
+                   "(default tcpin:127.0.0.1:4560) for PX4 SITL or 'quadftc controller --px4', "
+                   "stream HIL_SENSOR / HIL_GPS / HIL_STATE_QUATERNION, lockstep on "
+                   "HIL_ACTUATOR_CONTROLS (see quadftc_sitl/link/px4link.py)")
     p.add_argument("--gcs", default="udpout:127.0.0.1:14550",
                    help="ground-station link with telemetry (default udpout:127.0.0.1:14550; "
                         "'none' for no ground station)")
@@ -583,6 +600,9 @@ def main(args) -> int:
         gcs.append((args.gcs, "gcs", True))
     if args.cmd and args.cmd != "none":
         gcs.append((args.cmd, "cmd", False))
+    if args.px4 and args.realtime:
+        print("quadftc vehicle: --px4 runs in lockstep only (no --realtime)", file=sys.stderr)
+        return 2
     try:
         key, impair = key_from_args(args), impair_from_args(args)
         ctl_timeout = timeout_s(args.ctl_timeout_ms, "--ctl-timeout-ms")
@@ -592,7 +612,7 @@ def main(args) -> int:
     node = VehicleNode(scenario, args.sim, gcs, tap, lockstep=not args.realtime,
                        speed=args.speed, start_paused=args.start_paused, pause_at=args.pause_at,
                        timeout_ms=args.timeout_ms, quiet=args.quiet, spin_us=args.spin_us,
-                       key=key, impair=impair, ctl_timeout_s=ctl_timeout)
+                       key=key, impair=impair, ctl_timeout_s=ctl_timeout, px4_url=args.px4)
     urls = {"sim": node.sim.url, **{ep.name: ep.url for ep in node.gcs}}
     import json
     tap.record(K_HELLO, 0, json.dumps({"process": "vehicle", "urls": urls}).encode())

@@ -1,0 +1,236 @@
+"""``quadftc controller --px4 tcp:HOST:4560``: a law as a PX4-style autopilot.
+
+The other side of PX4's simulator protocol (what PX4 SITL's ``simulator_mavlink`` does): a TCP
+client that retries until a simulator listens (and again after it goes), sends HEARTBEAT first
+(MAV_AUTOPILOT_PX4, armed) and MAV_CMD_SET_MESSAGE_INTERVAL(HIL_STATE_QUATERNION, 5000 µs) as
+PX4 does, then answers every HIL_SENSOR (``id`` 0) with exactly one HIL_ACTUATOR_CONTROLS:
+``time_usec`` = the frame's (lockstep: the simulator's clock is ours), ``controls[0..n)`` the
+motor commands in the vehicle file's motor order mapped linearly to [0, 1]
+(``core.wire.encode_motors``), ``mode`` = SAFETY_ARMED | CUSTOM_MODE_ENABLED, ``flags`` =
+LOCKSTEP. The law runs once per frame, with dt = 1 / ``--rate-hz`` (the simulator's sensor
+rate: the vehicle file's ``[sensors] imu_rate_hz``, or ``--rate-hz``; a frame spacing that
+disagrees is said once).
+
+What the law sees (``--state``):
+
+* ``estimate`` (default): attitude from ``controllers.estimator`` (complementary filter on the
+  gyro, the accelerometer corrected with the GPS velocity's derivative, and the
+  magnetometer), body rates = the gyro, altitude from the barometer's pressure altitude
+  (``--alt-source baro``) or HIL_GPS (``gps``) taken relative to its first sample plus the
+  scenario's start altitude, climb rate from HIL_GPS ``vd``;
+* ``truth``: HIL_STATE_QUATERNION as the simulator sends it, altitude relative to its first
+  sample plus the start altitude (a foreign simulator's home is its own).
+
+A frame with a non-finite or missing value is not answered with a NaN: the law is not
+stepped and the last command goes out again (counted).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..controllers import estimator as est
+from ..core.sim import build_controller
+from ..core.wire import Observation, encode_motors, quaternion_to_euler
+from ..scenario import load_scenario, resolve_scenario
+from .node import NodeBase
+from .transport import Endpoint, Tap, parse_url
+
+M = mavlink
+SYSID, COMPID = 1, 1                    # PX4's defaults (MAV_SYS_ID, MAV_COMP_ID)
+MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+FLAGS = M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+ACCEL_GYRO = 0b111111
+
+
+class Px4Autopilot(NodeBase):
+    def __init__(self, scenario, law: str, preset: str, url: str, state: str = "estimate",
+                 alt_source: str = "baro", rate_hz: float | None = None, tau_s: float = 5.0,
+                 quiet: bool = False):
+        kind, self.host, self.port = parse_url(url)
+        if kind != "tcp":
+            raise ValueError(f"--px4 wants tcp:HOST:PORT (the autopilot connects), got {url!r}")
+        self.url = url
+        if rate_hz is None:   # the vehicle file's sensor rate, as the simulator reads it too
+            from ..core.sensors import sensor_model
+            rate_hz = sensor_model(scenario.vehicle).imu_rate_hz
+        self.dt = 1.0 / rate_hz
+        self.dt_us = int(round(self.dt * 1e6))
+        self.last_frame_us: int | None = None
+        self.rate_warned = False
+        sc = dataclasses.replace(scenario, dt_s=self.dt)
+        self.fc = build_controller(sc, law, preset)
+        self.law_name = law
+        self.vehicle = self.fc.vehicle
+        self.z0 = scenario.reference.altitude_m
+        self.state_source, self.alt_source, self.tau_s = state, alt_source, tau_s
+        self.quiet = quiet
+        self.tap = Tap(None)
+        self.ep: Endpoint | None = None
+        self.stop = False
+        self.handler_errors = 0
+        self.f = est.FilterState()
+        self.alt0: float | None = None
+        self.truth_alt0: float | None = None
+        self.altitude = self.z0
+        self.climb = 0.0
+        self.gps_vel = None          # (vn, ve, vd) m/s, last fix
+        self.gps_t = None
+        self.a_ned = (0.0, 0.0, 0.0)
+        self.truth = None
+        self.last_controls = encode_motors((self.vehicle.hover_u,) * len(self.vehicle.motors),
+                                           self.vehicle.u_min, self.vehicle.u_max)
+        self.frames = self.steps = self.held = self.connections = 0
+        self.next_hb = 0.0
+
+    def log(self, text: str) -> None:
+        if not self.quiet:
+            print(f"autopilot[{self.law_name}]: {text}", file=sys.stderr, flush=True)
+
+    # -- link -----------------------------------------------------------------------------
+    def connect(self) -> bool:
+        try:   # one try (the loop retries, and stays responsive to SIGTERM)
+            self.ep = Endpoint(self.url, "sim_ctl", self.tap, SYSID, COMPID,
+                               connect_timeout_s=0.0)
+        except OSError:
+            return False
+        self.connections += 1
+        self.heartbeat()
+        self.ep.send(M.MAVLink_command_long_message(
+            0, 0, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
+            5000, 0, 0, 0, 0, 0), 0)
+        self.log(f"connected to the simulator at {self.host}:{self.port}")
+        return True
+
+    def heartbeat(self) -> None:
+        self.next_hb = time.monotonic() + 1.0
+        self.ep.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4,
+                                                 MODE, 0, M.MAV_STATE_ACTIVE, 3), 0)
+
+    # -- what the law sees ----------------------------------------------------------------
+    def on_gps(self, m) -> None:
+        v = (m.vn / 100.0, m.ve / 100.0, m.vd / 100.0)
+        t = m.time_usec * 1e-6
+        if self.gps_vel is not None and t > self.gps_t:
+            self.a_ned = tuple((a - b) / (t - self.gps_t) for a, b in zip(v, self.gps_vel))
+        self.gps_vel, self.gps_t = v, t
+        self.climb = -v[2]
+        if self.alt_source == "gps":
+            alt = m.alt / 1000.0
+            if self.alt0 is None:
+                self.alt0 = alt
+            self.altitude = self.z0 + alt - self.alt0
+
+    def on_truth(self, m) -> None:
+        if self.truth_alt0 is None:
+            self.truth_alt0 = m.alt / 1000.0
+        self.truth = m
+
+    def observation(self, m) -> Observation:
+        t = m.time_usec * 1e-6
+        if self.state_source == "truth":
+            h = self.truth
+            if h is None:
+                raise ValueError("no HIL_STATE_QUATERNION yet")
+            r, p, y = quaternion_to_euler(h.attitude_quaternion)
+            return Observation(t, (r, -p, -y), (h.rollspeed, -h.pitchspeed, -h.yawspeed),
+                               self.z0 + h.alt / 1000.0 - self.truth_alt0, -h.vz / 100.0)
+        if m.fields_updated & ACCEL_GYRO != ACCEL_GYRO:
+            raise ValueError("a frame without accelerometer and gyro")
+        gyro = (m.xgyro, m.ygyro, m.zgyro)
+        acc = (m.xacc, m.yacc, m.zacc)
+        mag = (m.xmag, m.ymag, m.zmag) if m.fields_updated & 0b111000000 else None
+        vals = (*gyro, *acc, *(mag or ()))
+        if not all(math.isfinite(x) for x in vals):
+            raise ValueError("non-finite sensor values")
+        self.f = est.update(self.f, gyro, acc, mag, self.a_ned, self.dt, self.tau_s, 0.0)
+        if self.alt_source == "baro" and m.fields_updated & (1 << 11) and \
+                math.isfinite(m.pressure_alt):
+            if self.alt0 is None:
+                self.alt0 = m.pressure_alt
+            self.altitude = self.z0 + m.pressure_alt - self.alt0
+        f = self.f
+        return Observation(t, (f.roll, -f.pitch, -f.yaw), (gyro[0], -gyro[1], -gyro[2]),
+                           self.altitude, self.climb)
+
+    def on_sensor(self, m) -> None:
+        if m.id != 0:
+            return
+        self.frames += 1
+        if self.last_frame_us is not None and not self.rate_warned and \
+                m.time_usec - self.last_frame_us not in (0, self.dt_us):
+            self.rate_warned = True
+            self.log(f"frames {m.time_usec - self.last_frame_us} us apart, the law runs with "
+                     f"dt = {self.dt_us} us: give --rate-hz")
+        self.last_frame_us = m.time_usec
+        try:
+            obs = self.observation(m)
+            u = self.fc.update(obs)
+            controls = encode_motors(u, self.vehicle.u_min, self.vehicle.u_max)
+            if not all(math.isfinite(c) for c in controls):
+                raise ValueError("non-finite command")
+            self.last_controls = controls
+            self.steps += 1
+        except ValueError as e:
+            self.held += 1
+            if self.held <= 3:
+                self.log(f"frame at t={m.time_usec * 1e-6:.3f}s: {e}; last command held")
+        self.ep.send(M.MAVLink_hil_actuator_controls_message(m.time_usec, self.last_controls,
+                                                             MODE, FLAGS), m.time_usec * 1000)
+
+    def handle(self, m) -> None:
+        t = m.get_type()
+        if t == "HIL_SENSOR":
+            self.on_sensor(m)
+        elif t == "HIL_GPS":
+            self.on_gps(m)
+        elif t == "HIL_STATE_QUATERNION":
+            self.on_truth(m)
+
+    # -- the loop -------------------------------------------------------------------------
+    def run(self) -> int:
+        self.install_signals()
+        try:
+            while not self.stop:
+                if self.ep is None or self.ep.sock is None:
+                    if self.ep is not None:
+                        self.log("simulator gone: reconnecting")
+                        self.ep.close()
+                        self.ep = None
+                    if not self.connect():
+                        time.sleep(0.05)
+                    continue
+                if time.monotonic() >= self.next_hb:
+                    self.heartbeat()
+                if not self.ep.wait(0.1):
+                    continue
+                for m in self.ep.recv(0):
+                    try:
+                        self.handle(m)
+                    except Exception as e:   # never crash on input
+                        self._handler_error(e)
+        finally:
+            self.log(f"stopped: {self.frames} frames, {self.steps} law steps, {self.held} held")
+            if self.ep is not None:
+                self.ep.close()
+        return 0
+
+
+def main(args) -> int:
+    scenario = load_scenario(resolve_scenario(args.scenario))
+    if args.rate_hz is not None and not (math.isfinite(args.rate_hz)
+                                         and 1.0 <= args.rate_hz <= 10000.0):
+        print("quadftc controller: --rate-hz must be in [1, 10000]", file=sys.stderr)
+        return 2
+    try:
+        node = Px4Autopilot(scenario, args.law, args.preset, args.px4, args.state,
+                            args.alt_source, args.rate_hz, quiet=args.quiet)
+    except ValueError as e:
+        print(f"quadftc controller: {e}", file=sys.stderr)
+        return 2
+    print(f"READY px4={args.px4}", flush=True)
+    return node.run()
