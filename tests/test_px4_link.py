@@ -286,3 +286,39 @@ def test_controller_px4_answers_each_frame_and_retries(tmp_path):
     finally:
         c.send_signal(signal.SIGTERM)
         assert c.wait(timeout=10) == 0
+
+
+# -- the airframes -----------------------------------------------------------------------------
+def test_airframes_from_published_parameters(root):
+    from quadftc_sitl.core import wire
+    from quadftc_sitl.core.vehicle import Mixer, load_vehicle
+    sih = load_vehicle(root / "vehicles" / "px4_sih_quadx.toml")
+    iris = load_vehicle(root / "vehicles" / "gazebo_iris.toml")
+    for v in (sih, iris):
+        w = Mixer(v).forward((v.hover_u,) * 4)
+        assert w[0] == pytest.approx(v.mass_kg * v.gravity_m_s2)
+        assert max(abs(x) for x in w[1:]) < 1e-12
+        # PX4's quad X: 1 front-right, 2 rear-left, 3 front-left, 4 rear-right; 1, 2 CCW
+        m = v.motors
+        assert (m[0].x_m > 0 > m[0].y_m and m[1].x_m < 0 < m[1].y_m and m[2].x_m > 0
+                and m[2].y_m > 0 and m[3].x_m < 0 and m[3].y_m < 0)
+        assert [x.spin for x in m] == ["ccw", "ccw", "cw", "cw"]
+    # SIH: thrust linear in the command (T = SIH_T_MAX c); Gazebo: rotor speed linear in it
+    # (ω = 1000 c + 100 rad/s, thrust = K ω²)
+    assert sih.command_map == "thrust" and iris.command_map == "speed"
+    c = wire.encode_motors((sih.hover_u,) * 4, sih.u_min, sih.u_max)[0]
+    assert 5.0 * c * 4 == pytest.approx(sih.mass_kg * sih.gravity_m_s2, rel=1e-6)
+    c = wire.encode_motors((iris.hover_u,) * 4, iris.u_min, iris.u_max, speed=True)[0]
+    omega = 1000 * c + 100
+    assert 4 * 5.84e-6 * omega ** 2 == pytest.approx(iris.mass_kg * iris.gravity_m_s2, rel=1e-5)
+    u = wire.decode_motors((0.0, 0.5, 1.0, c), iris.u_min, iris.u_max, speed=True)
+    assert u[:3] == pytest.approx((100.0 ** 2, 600.0 ** 2, 1100.0 ** 2))
+    assert wire.decode_motors((math.nan, 0, 0, 0), iris.u_min, iris.u_max, speed=True) is None
+
+
+def test_sih_airframe_flies_over_tcp_on_the_estimator(tmp_path, root):
+    s = tmp_path / "sih.toml"
+    s.write_text(SCENARIO.format(vehicle=(root / "vehicles" / "px4_sih_quadx.toml").as_posix()))
+    a = _fly_to(s, 1.0)
+    for x, ref in zip(_att(a)[:3], (0.1176, -0.1348, -0.0753)):
+        assert abs(x - ref) < 0.05, (_att(a), ref)

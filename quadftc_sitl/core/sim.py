@@ -94,7 +94,7 @@ def controller_step(fc: FlightController, hil: HilState) -> tuple[Observation, t
     obs = decode_state(hil)
     u = fc.update(obs)
     v = fc.vehicle
-    return obs, encode_motors(u, v.u_min, v.u_max)
+    return obs, encode_motors(u, v.u_min, v.u_max, v.command_map == "speed")
 
 
 def vehicle_step(plant: Plant, controls):
@@ -102,7 +102,7 @@ def vehicle_step(plant: Plant, controls):
     (NaN, inf, outside [0, 1]) is refused and counted; the plant holds the last good one.
     Returns the motor commands taken, or None if the command was refused."""
     v = plant.vehicle
-    u = decode_motors(controls, v.u_min, v.u_max)
+    u = decode_motors(controls, v.u_min, v.u_max, speed=v.command_map == "speed")
     if u is None:
         plant.accept(None)   # counts the refusal in plant.rejected_commands
     plant.step(u)

@@ -40,6 +40,10 @@ class Vehicle:
     drag: tuple[float, float, float, float, float, float]  # K1..K6
     motors: tuple[Motor, ...]
     source: str = ""                               # file text, kept for the flight record
+    # How a HIL_ACTUATOR_CONTROLS value c in [0, 1] maps to u: "thrust" (u linear in c: the
+    # paper's vehicle, PX4's SIH) or "speed" (the rotor speed sqrt(u) linear in c, u ~ ω²:
+    # Gazebo's motor model). core.wire.encode_motors / decode_motors.
+    command_map: str = "thrust"
 
     # -- Eq. 7 ---------------------------------------------------------------------------
     def mixer_matrix(self) -> np.ndarray:
@@ -66,7 +70,10 @@ class Mixer:
 
     def __init__(self, vehicle: Vehicle):
         a = vehicle.mixer_matrix()
-        if abs(np.linalg.det(a)) < 1e-12:
+        # singular or nearly: judged on the rows scaled to 1, not on det(A), whose size is
+        # only that of the coefficients (Gazebo's are ~1e-6: det ~1e-22 for a sound geometry)
+        rows = a / np.maximum(np.abs(a).max(axis=1, keepdims=True), 1e-300)
+        if not np.isfinite(rows).all() or np.linalg.cond(rows) > 1e8:
             raise ConfigError(f"vehicle {vehicle.name}: motor geometry gives a singular mixer")
         self.A = tuple(tuple(float(v) for v in row) for row in a)
         self.A_inv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(a))
@@ -115,6 +122,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
         drag_coefficient=rotor.number("drag_coefficient", lo=0, lo_open=True),
         u_min=rotor.number("u_min", 0.0, lo=0),
         u_max=rotor.number("u_max", lo=0, lo_open=True),
+        command_map=rotor.string("command", "thrust", choices=("thrust", "speed")),
         drag=tuple(drag.number(k, 0.0, lo=0) for k in
                    ("k1_N_s_m", "k2_N_s_m", "k3_N_s_m",
                     "k4_N_m_s_rad", "k5_N_m_s_rad", "k6_N_m_s_rad")),

@@ -155,26 +155,44 @@ def state_is_finite(h: HilState) -> bool:
     return all(math.isfinite(v) for v in vals)
 
 
-def encode_motors(u, u_min: float, u_max: float) -> tuple[float, ...]:
+def encode_motors(u, u_min: float, u_max: float, speed: bool = False) -> tuple[float, ...]:
     """Motor commands -> HIL_ACTUATOR_CONTROLS.controls (16 float32, motors in [0, 1] first).
 
-    controls[i] = (u_i - u_min) / (u_max - u_min), clipped to [0, 1]: PX4 simulators read motor
-    channels as normalised thrust commands in [0, 1].
+    ``speed`` False: controls[i] = (u_i - u_min) / (u_max - u_min) (PX4's SIH and the paper's
+    vehicle: the command is linear in thrust). ``speed`` True: the rotor speed √u is linear in
+    the command, controls[i] = (√u_i - √u_min) / (√u_max - √u_min) (Gazebo's motor model,
+    ω = ω_min + c (ω_max - ω_min), thrust = K ω²). Clipped to [0, 1].
     """
-    span = u_max - u_min
     c = [0.0] * 16
-    for i, ui in enumerate(u):
-        v = (ui - u_min) / span
-        c[i] = 0.0 if v < 0 else 1.0 if v > 1 else v
+    if speed:
+        lo, hi = math.sqrt(u_min), math.sqrt(u_max)
+        for i, ui in enumerate(u):
+            v = (math.sqrt(ui) - lo) / (hi - lo) if ui > 0 else -1.0
+            c[i] = 0.0 if v < 0 else 1.0 if v > 1 else v
+    else:
+        span = u_max - u_min
+        for i, ui in enumerate(u):
+            v = (ui - u_min) / span
+            c[i] = 0.0 if v < 0 else 1.0 if v > 1 else v
     return _F16.unpack(_F16.pack(*c))
 
 
-def decode_motors(controls, u_min: float, u_max: float, n: int = 4) -> tuple[float, ...] | None:
+def decode_motors(controls, u_min: float, u_max: float, n: int = 4,
+                  speed: bool = False) -> tuple[float, ...] | None:
     """HIL_ACTUATOR_CONTROLS.controls -> motor commands, or None if any motor value is unusable.
 
     A NaN, an infinity or a value outside [0, 1] is refused here, before it can reach the plant.
+    ``speed``: the inverse of :func:`encode_motors`'s speed mapping.
     """
     out = []
+    if speed:
+        lo, hi = math.sqrt(u_min), math.sqrt(u_max)
+        for c in controls[:n]:
+            if not (0.0 <= c <= 1.0):  # also False for NaN
+                return None
+            w = lo + c * (hi - lo)
+            out.append(w * w)
+        return tuple(out)
     span = u_max - u_min
     for c in controls[:n]:
         if not (0.0 <= c <= 1.0):  # also False for NaN

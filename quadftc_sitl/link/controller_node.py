@@ -146,7 +146,8 @@ class ControllerNode(NodeBase):
         if self.record_internals:
             v = fc.vehicle
             vals = [obs.t_s, *obs.attitude, *st.reference, *st.error,
-                    *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
+                    *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max,
+                                                             speed=v.command_map == "speed")]
             for vv in self.law.internals().values():
                 vals.extend(vv)
             # formatted here, after the answer went out (the vehicle is integrating meanwhile),

@@ -15,10 +15,11 @@ What the law sees (``--state``):
 
 * ``estimate`` (default): attitude from ``controllers.estimator`` (complementary filter on the
   gyro, the accelerometer corrected with the GPS velocity's derivative, and the
-  magnetometer), body rates = the gyro, altitude from the barometer's pressure altitude
+  magnetometer, declination from the vehicle file's ``[sensors] mag_field_ned_gauss``), body rates = the gyro, altitude from the barometer's pressure altitude
   (``--alt-source baro``) or HIL_GPS (``gps``) taken relative to its first sample plus the
   scenario's start altitude, climb rate from HIL_GPS ``vd``;
-* ``truth``: HIL_STATE_QUATERNION as the simulator sends it, altitude relative to its first
+* ``truth``: HIL_STATE_QUATERNION as the simulator sends it (asked for every frame; in
+  ``estimate`` mode 5000 µs, as PX4 asks), altitude relative to its first
   sample plus the start altitude (a foreign simulator's home is its own).
 
 A frame with a non-finite or missing value is not answered with a NaN: the law is not
@@ -55,9 +56,14 @@ class Px4Autopilot(NodeBase):
         if kind != "tcp":
             raise ValueError(f"--px4 wants tcp:HOST:PORT (the autopilot connects), got {url!r}")
         self.url = url
+        from ..core.sensors import sensor_model
+        model = sensor_model(scenario.vehicle)
         if rate_hz is None:   # the vehicle file's sensor rate, as the simulator reads it too
-            from ..core.sensors import sensor_model
-            rate_hz = sensor_model(scenario.vehicle).imu_rate_hz
+            rate_hz = model.imu_rate_hz
+        # the magnetic model (PX4 looks the declination up in its world model from the GPS
+        # position; ours is the vehicle file's field, which the simulator reads too)
+        mn, me, _ = model.mag_field_ned_gauss
+        self.declination = math.atan2(me, mn)
         self.dt = 1.0 / rate_hz
         self.dt_us = int(round(self.dt * 1e6))
         self.last_frame_us: int | None = None
@@ -82,8 +88,9 @@ class Px4Autopilot(NodeBase):
         self.gps_t = None
         self.a_ned = (0.0, 0.0, 0.0)
         self.truth = None
+        self.speed_map = self.vehicle.command_map == "speed"
         self.last_controls = encode_motors((self.vehicle.hover_u,) * len(self.vehicle.motors),
-                                           self.vehicle.u_min, self.vehicle.u_max)
+                                           self.vehicle.u_min, self.vehicle.u_max, self.speed_map)
         self.frames = self.steps = self.held = self.connections = 0
         self.next_hb = 0.0
 
@@ -100,9 +107,12 @@ class Px4Autopilot(NodeBase):
             return False
         self.connections += 1
         self.heartbeat()
+        # ground truth: 5000 us as PX4 asks (it only logs it); every frame when the law flies
+        # on it
+        interval = self.dt_us if self.state_source == "truth" else 5000
         self.ep.send(M.MAVLink_command_long_message(
             0, 0, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
-            5000, 0, 0, 0, 0, 0), 0)
+            interval, 0, 0, 0, 0, 0), 0)
         self.log(f"connected to the simulator at {self.host}:{self.port}")
         return True
 
@@ -147,7 +157,8 @@ class Px4Autopilot(NodeBase):
         vals = (*gyro, *acc, *(mag or ()))
         if not all(math.isfinite(x) for x in vals):
             raise ValueError("non-finite sensor values")
-        self.f = est.update(self.f, gyro, acc, mag, self.a_ned, self.dt, self.tau_s, 0.0)
+        self.f = est.update(self.f, gyro, acc, mag, self.a_ned, self.dt, self.tau_s,
+                            self.declination)
         if self.alt_source == "baro" and m.fields_updated & (1 << 11) and \
                 math.isfinite(m.pressure_alt):
             if self.alt0 is None:
@@ -170,7 +181,7 @@ class Px4Autopilot(NodeBase):
         try:
             obs = self.observation(m)
             u = self.fc.update(obs)
-            controls = encode_motors(u, self.vehicle.u_min, self.vehicle.u_max)
+            controls = encode_motors(u, self.vehicle.u_min, self.vehicle.u_max, self.speed_map)
             if not all(math.isfinite(c) for c in controls):
                 raise ValueError("non-finite command")
             self.last_controls = controls

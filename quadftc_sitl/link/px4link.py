@@ -126,7 +126,7 @@ class Px4SimLink:
         ok = M.MAV_RESULT_UNSUPPORTED
         if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL and \
                 m.param1 == M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION and math.isfinite(m.param2):
-            us = m.param2
+            us = m.param2   # µs; 0 the default (every frame), -1 off
             self.gt_interval_us = 0 if us == 0 else (-1 if us < 0 else int(us))
             self.next_gt_us = 0
             ok = M.MAV_RESULT_ACCEPTED

@@ -13,7 +13,8 @@ import math
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..core.sim import vehicle_observation
-from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, euler_to_quaternion
+from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, encode_motors, \
+    euler_to_quaternion
 from . import guard as link_guard
 
 M = mavlink
@@ -89,8 +90,8 @@ def global_position_int(n):
 def servo_output_raw(n):
     p = n.plant
     v = p.vehicle
-    pwm = [int(round(1000 + 1000 * (u - v.u_min) / (v.u_max - v.u_min)))
-           for u in p.mixer.saturate(p.last_u)]
+    c = encode_motors(p.mixer.saturate(p.last_u), v.u_min, v.u_max, v.command_map == "speed")
+    pwm = [int(round(1000 + 1000 * x)) for x in c[:4]]
     return M.MAVLink_servo_output_raw_message(p.time_usec & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
 
 
