@@ -20,6 +20,12 @@ port   transport direction                       default option                 
 14550  UDP       vehicle -> ground station       ``vehicle --gcs udpout:…:14550`` QGroundControl, MAVProxy
                  (GCS listens, vehicle replies                                     (like PX4/ArduPilot SITL)
                  to where the GCS sends from)
+4560   TCP       autopilot -> simulator          ``vehicle --px4 tcpin:…:4560``   PX4's simulator protocol:
+                 (simulator listens)             ``controller --px4 tcp:…:4560``  HIL_SENSOR / HIL_GPS /
+                                                                                   HIL_STATE_QUATERNION /
+                                                                                   HIL_ACTUATOR_CONTROLS
+                                                                                   (``px4link.py``,
+                                                                                   ``px4_autopilot.py``)
 14580  UDP       script -> vehicle (vehicle      ``vehicle --cmd udpin:…:14580``  ``quadftc fault``, scripts:
                  binds, answers the sender)      ``fault --connect udpout:…:14580`` commands/params, no stream
 free   UDP       as 4560 and 14580               ``run`` passes ``udpin:…:0``      ``quadftc run`` (parallel
