@@ -30,7 +30,14 @@ Protocol (the same for every law; docs/gains.md explains the why):
   NN-ANFTSMC: 5 nodes, σ = 7.5, centres 0.5 (paper; with inputs of order 0.1 rad this is an
   adaptive bias), η̂(0) = 1, ĥ(0) = I (nominal model), projection ĥ ∈ [0.5 I, 20 I].
 
+* Other airframes (``--vehicle FILE --preset NAME``): the same flight, grids, cost and choice
+  with that vehicle file; the two motor constraints are the same *fractions of the hover
+  command* (250 / 500.6 and 30 / 500.6 per second: for the paper's vehicle exactly the numbers
+  above), because a motor command's units are the vehicle's own (Newtons, squared rad/s, ...).
+  Written as ``[NAME.*]``, the other sections of presets.toml kept.
+
 Usage:  python tools/tune.py [--seconds 15] [--jobs 2] [--write] [--laws smc,asmc,...]
+                             [--vehicle vehicles/px4_sih_quadx.toml --preset tuned_sih]
 Without --write it prints the table and the TOML it would write.
 """
 from __future__ import annotations
@@ -105,10 +112,22 @@ def points(law: str) -> list[dict]:
     return out
 
 
+HOVER_PAPER = 500.6482758620690   # the paper's vehicle's hover command: the constraints' scale
+
+
+def nominal(vehicle_file: str | None):
+    sc = load_scenario(SCENARIO)
+    if vehicle_file:
+        import dataclasses
+        from quadftc_sitl.core.vehicle import load_vehicle
+        sc = dataclasses.replace(sc, vehicle=load_vehicle(vehicle_file))
+    return sc
+
+
 def evaluate(args) -> dict:
     """Fly one grid point; return cost and constraint numbers."""
-    law, gains, seconds = args
-    sc = load_scenario(SCENARIO)
+    law, gains, seconds, vehicle_file = args
+    sc = nominal(vehicle_file)
     steps = int(round(seconds / sc.dt_s))
     t0 = time.perf_counter()
     try:
@@ -118,6 +137,7 @@ def evaluate(args) -> dict:
     e, u, t = log.error, log.motors, log.t
     v = sc.vehicle
     hover = v.hover_u
+    peak_dev, tv_cap = PEAK_DEV * hover / HOVER_PAPER, TV_CAP * hover / HOVER_PAPER
     J = float(np.mean(np.sqrt(np.mean(e ** 2, axis=0))))
     tol = 1e-6 * (v.u_max - v.u_min)
     sat = bool(np.any((u <= v.u_min + tol) | (u >= v.u_max - tol)))
@@ -130,9 +150,9 @@ def evaluate(args) -> dict:
         why.append(f"max|e| {emax:.3g} rad")
     if sat:
         why.append("motor at limit")
-    if peak > PEAK_DEV:
-        why.append(f"peak dev {peak:.0f}")
-    if tv > TV_CAP:
+    if peak > peak_dev:
+        why.append(f"peak dev {peak:.3g}")
+    if tv > tv_cap:
         why.append(f"TV {tv:.3g}/s")
     return dict(law=law, gains=gains, ok=not why, why=", ".join(why) or "ok", J=J, peak=peak,
                 tv=tv, emax=emax, wall=time.perf_counter() - t0)
@@ -160,7 +180,10 @@ def _fmt(v: float) -> str:
 def presets_text(picks: dict[str, dict], seconds: float, stamp: str) -> str:
     """presets.toml with the paper section kept verbatim and [tuned.*] regenerated."""
     old = PRESETS_FILE.read_text(encoding="utf-8")
-    head = old.split("# ---- tuned", 1)[0].rstrip() + "\n\n"
+    head, _, rest = old.partition("# ---- tuned")
+    head = head.rstrip() + "\n\n"
+    others = rest.split("\n# ---- ", 1)          # other airframes' sections follow: kept
+    tail = "\n# ---- " + others[1] if len(others) > 1 else ""
     lines = [f"# ---- tuned: written by tools/tune.py on {stamp} "
              f"(python tools/tune.py --seconds {seconds:g} --write).",
              "# Fault-free nominal.toml only, first "
@@ -179,7 +202,30 @@ def presets_text(picks: dict[str, dict], seconds: float, stamp: str) -> str:
                      f"{p['n_feasible']}/72 feasible, {p['n_near']} within {TOL:.0%}")
         for k, v in p["gains"].items():
             lines.append(f"{k} = {_fmt(float(v))}")
-    return head + "\n".join(lines) + "\n"
+    return head + "\n".join(lines) + "\n" + tail
+
+
+def section_text(name: str, picks: dict[str, dict], seconds: float, stamp: str,
+                 vehicle_file: str) -> str:
+    """presets.toml with the ``[name.*]`` section (another airframe's) replaced or added."""
+    old = PRESETS_FILE.read_text(encoding="utf-8")
+    marker = f"# ---- {name}:"
+    if marker in old:
+        before, rest = old.split(marker, 1)
+        after = rest.split("\n# ---- ", 1)
+        old = before.rstrip() + ("\n\n# ---- " + after[1] if len(after) > 1 else "\n")
+    body = presets_text(picks, seconds, stamp).split("# ---- tuned", 1)[1]
+    body = body.split("\n# ---- ", 1)[0]           # our section only
+    body = body.split("\n", 1)[1].replace("[tuned.", f"[{name}.")
+    hover = nominal(vehicle_file).vehicle.hover_u
+    body = body.replace(f"|u - hover| <= {PEAK_DEV:g}, TV after {TV_FROM_S:g} s <= {TV_CAP:g} /s",
+                        f"|u - hover| <= {PEAK_DEV * hover / HOVER_PAPER:.4g}, TV after "
+                        f"{TV_FROM_S:g} s <= {TV_CAP * hover / HOVER_PAPER:.4g} /s")
+    head = (f"{marker} written by tools/tune.py on {stamp} (python tools/tune.py --seconds "
+            f"{seconds:g} --vehicle {vehicle_file} --preset {name} --write). The same protocol "
+            "as [tuned.*] with this vehicle; motor constraints as fractions of its hover "
+            "command.")
+    return old.rstrip() + "\n\n" + head + "\n" + body
 
 
 def main(argv=None) -> int:
@@ -189,7 +235,14 @@ def main(argv=None) -> int:
     ap.add_argument("--laws", default=",".join(GRIDS))
     ap.add_argument("--write", action="store_true", help="write [tuned.*] into presets.toml")
     ap.add_argument("--dump", default=None, help="write every grid point's numbers as JSON here")
+    ap.add_argument("--vehicle", default=None, help="another vehicle file (default: the "
+                    "nominal scenario's, the paper's)")
+    ap.add_argument("--preset", default="tuned", help="the preset to write (with --vehicle: a "
+                    "name of its own, e.g. tuned_sih)")
     a = ap.parse_args(argv)
+    if a.vehicle and a.preset in ("tuned", "paper"):
+        print("tune.py: --vehicle needs a --preset name of its own", file=sys.stderr)
+        return 2
     laws = [x for x in a.laws.split(",") if x]
     picks: dict[str, dict] = {}
     every: dict[str, list] = {}
@@ -198,7 +251,7 @@ def main(argv=None) -> int:
         for law in laws:
             t0 = time.perf_counter()
             pts = points(law)
-            res = list(ex.map(evaluate, [(law, g, a.seconds) for g in pts]))
+            res = list(ex.map(evaluate, [(law, g, a.seconds, a.vehicle) for g in pts]))
             p = choose(law, res)
             every[law] = res
             picks[law] = p
@@ -218,14 +271,15 @@ def main(argv=None) -> int:
             else:
                 tuned = {k: p["gains"][k] for k in GRIDS[law][1]}
                 print(f"            pick {tuned}  J = {p['J']:.5g} (best {p['J_best']:.5g}), "
-                      f"peak dev {p['peak']:.0f}, TV {p['tv']:.1f}/s")
+                      f"peak dev {p['peak']:.3g}, TV {p['tv']:.3g}/s")
     if a.write and set(laws) != set(GRIDS):
         print("tune.py: --write needs every law tuned in one run (no --laws)", file=sys.stderr)
         return 2
     if a.dump:
         Path(a.dump).write_text(json.dumps(every, indent=1), encoding="utf-8")
     stamp = _dt.date.today().isoformat()
-    text = presets_text(picks, a.seconds, stamp)
+    text = (section_text(a.preset, picks, a.seconds, stamp, a.vehicle) if a.vehicle
+            else presets_text(picks, a.seconds, stamp))
     print(f"total {time.perf_counter() - t_all:.0f} s")
     if a.write:
         PRESETS_FILE.write_text(text, encoding="utf-8")
