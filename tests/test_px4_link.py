@@ -322,3 +322,15 @@ def test_sih_airframe_flies_over_tcp_on_the_estimator(tmp_path, root):
     a = _fly_to(s, 1.0)
     for x, ref in zip(_att(a)[:3], (0.1176, -0.1348, -0.0753)):
         assert abs(x - ref) < 0.05, (_att(a), ref)
+
+
+def test_sensor_frames_of_a_vehicle_out_of_control_still_pack():
+    """A lost vehicle (here 500 m/s down, 1e6 m away) still gets HIL_GPS fields in range: the
+    simulator never dies on packing a frame (it did, before the fields were clamped)."""
+    state = [1e6, -1e6, -5e4, 1.0, -2.0, 3.0, 400.0, -400.0, -500.0, 9.0, -9.0, 9.0]
+    g = sn.gps_fix(state, sn.SensorModel(), [0.0] * sn.N_GPS_DRAWS)
+    assert g.vn == 32767 and g.ve == 32767 and g.vd == 32767 and 0 <= g.vel <= 65534
+    M.MAVLink_hil_gps_message(0, 3, g.lat, g.lon, g.alt, 30, 40, g.vel, g.vn, g.ve, g.vd,
+                              g.cog, 10, 0, 0).pack(M.MAVLink(None))
+    imu = sn.imu_sample(state, (0.0, 0.0, -9.8), sn.SensorModel(), [0.0] * sn.N_IMU_DRAWS)
+    assert all(math.isfinite(x) for x in (*imu.acc, *imu.gyro, *imu.mag))

@@ -138,18 +138,29 @@ def imu_sample(state, accel_frd, model: SensorModel, n) -> Imu:
     return Imu(acc, gyro, mag, p, pressure_altitude(p), temp)
 
 
+def _int(v: float, lo: int, hi: int) -> int:
+    """A MAVLink integer field: rounded and clamped to its range (a vehicle that fell out of the
+    sky at 400 m/s still gets a frame, never an exception); NaN -> 0."""
+    if v != v:
+        return 0
+    return lo if v <= lo else hi if v >= hi else int(round(v))
+
+
+I16, I32 = (-32768, 32767), (-2**31, 2**31 - 1)
+
+
 def gps_fix(state, model: SensorModel, n) -> Gps:
     """One HIL_GPS fix. ``n``: N_GPS_DRAWS standard normal draws."""
     sp, sv = model.gps_pos_noise_m, model.gps_vel_noise_m_s
     north, east, up = state[0] + sp * n[0], -state[1] + sp * n[1], state[2] + sp * n[2]
     vn, ve, vd = state[6] + sv * n[3], -state[7] + sv * n[4], -state[8] + sv * n[5]
     speed = math.hypot(vn, ve)
-    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360 * 100)) if speed > 0.05 else 65535
-    return Gps(int(round((HOME_LAT_DEG + north * _DEG_PER_M_NORTH) * 1e7)),
-               int(round((HOME_LON_DEG + east * _DEG_PER_M_EAST) * 1e7)),
-               int(round((HOME_ALT_M + up) * 1000)), int(round(vn * 100)),
-               int(round(ve * 100)), int(round(vd * 100)), int(round(speed * 100)),
-               min(cog, 35999) if cog != 65535 else 65535)
+    cog = _int(math.degrees(math.atan2(ve, vn)) % 360 * 100, 0, 35999) \
+        if speed > 0.05 else 65535
+    return Gps(_int((HOME_LAT_DEG + north * _DEG_PER_M_NORTH) * 1e7, *I32),
+               _int((HOME_LON_DEG + east * _DEG_PER_M_EAST) * 1e7, *I32),
+               _int((HOME_ALT_M + up) * 1000, *I32), _int(vn * 100, *I16),
+               _int(ve * 100, *I16), _int(vd * 100, *I16), _int(speed * 100, 0, 65534), cog)
 
 
 def sensor_model(vehicle) -> SensorModel:
