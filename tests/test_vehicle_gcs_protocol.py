@@ -10,6 +10,7 @@ import signal
 import socket
 import struct
 import threading
+import time
 
 import pytest
 from pymavlink import mavutil
@@ -355,9 +356,26 @@ def test_fault_lands_on_its_step_over_a_lossy_command_link(tmp_path):
     from quadftc_sitl.scenario import load_scenario
     path = write_scenario(tmp_path, duration=1.2, fault_t=0.5)
     sc = load_scenario(path)
-    gport = free_udp_port()   # an unimpaired ground station hears every notice whole
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", source_system=255,
-                                     source_component=190)
+    texts = []                # an unimpaired ground station hears every notice whole
+    gsock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gsock.bind(("127.0.0.1", 0))
+    gsock.settimeout(0.1)
+    gport = gsock.getsockname()[1]
+    listening = threading.Event()
+    listening.set()
+
+    def listen_thread():
+        rx = M.MAVLink(None)
+        rx.robust_parsing = True
+        while listening.is_set():
+            try:
+                data = gsock.recv(65536)
+            except (socket.timeout, OSError):
+                continue
+            texts.extend(m.text for m in rx.parse_buffer(data) or []
+                         if m.get_type() == "STATUSTEXT")
+    th = threading.Thread(target=listen_thread, daemon=True)
+    th.start()
     v, urls = start_vehicle("--scenario", str(path), "--start-paused", cmd="udpin:127.0.0.1:0",
                             gcs=f"udpout:127.0.0.1:{gport}")
     c = start_controller(urls["sim"], "--scenario", str(path))
@@ -367,13 +385,7 @@ def test_fault_lands_on_its_step_over_a_lossy_command_link(tmp_path):
     try:
         d.wait_heartbeat(15)
         current, steps = 0, sc.steps
-        texts = []
-
-        def listen():
-            while (m := gcs.recv_match(type="STATUSTEXT", blocking=False)) is not None:
-                texts.append(m.text)
         for step, events in pause_points(sc, steps):   # as quadftc run drives it
-            listen()
             if step != current:
                 assert d.param_set("SIM_PAUSE_AT", step * sc.dt_s) == pytest.approx(
                     step * sc.dt_s)
@@ -382,16 +394,19 @@ def test_fault_lands_on_its_step_over_a_lossy_command_link(tmp_path):
                 current = step
             for ev in events:
                 assert d.inject(ev)[0] == A
-                listen()
         assert current == steps
-        recv(gcs, "STATUSTEXT", 1.0, lambda m: texts.append(m.text) and False)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end and not any(t.startswith("Fault:") for t in texts):
+            time.sleep(0.05)
         faults = [t for t in texts if t.startswith("Fault:")]
         # (the first 50-character chunk of the STATUSTEXT: pymavlink does not join chunks)
         assert len(faults) == 1 and faults[0].startswith("Fault: motor 4 loss 20% at t=0.500s")
         assert proxy.dropped > 0
     finally:
         d.close()
-        gcs.close()
+        listening.clear()
+        th.join(timeout=2)
+        gsock.close()
         proxy.close()
         for p in (v, c):
             p.terminate()

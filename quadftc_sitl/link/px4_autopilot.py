@@ -35,7 +35,7 @@ import time
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..controllers import estimator as est
-from ..core.sim import build_controller
+from ..sim import build_controller
 from ..core.wire import Observation, encode_motors, quaternion_to_euler
 from ..scenario import load_scenario, resolve_scenario
 from .node import NodeBase

@@ -29,7 +29,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..core import sensors as sn
-from ..core.sim import vehicle_observation
+from ..sim import vehicle_observation
 from . import guard as link_guard
 from . import signing
 from .transport import Endpoint, Tap

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..core.sim import vehicle_observation
+from ..sim import vehicle_observation
 from ..core.wire import HilState
 from . import guard as link_guard
 from . import signing

@@ -12,7 +12,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..core.sim import vehicle_observation
+from ..sim import vehicle_observation
 from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, encode_motors, \
     euler_to_quaternion
 from . import guard as link_guard

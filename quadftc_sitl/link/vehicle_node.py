@@ -28,7 +28,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..core.sim import build_plant, vehicle_step
+from ..sim import build_plant, vehicle_step
 from ..scenario import load_scenario, resolve_scenario
 from . import guard as link_guard
 from . import signing
