@@ -32,8 +32,10 @@ BARO_EXP = 5.25588   # g M / (R L)
 
 
 class SensorModel(NamedTuple):
-    """The ``[sensors]`` table of a vehicle file (all optional; defaults: zero noise)."""
-    imu_rate_hz: float = 250.0
+    """The ``[sensors]`` table of a vehicle file (all optional; defaults: zero noise, a frame
+    every plant step). ``imu_rate_hz`` 0 = every plant step (1 kHz for the scenarios here: the
+    rate the laws' gains were chosen for; PX4 itself runs its IMU at 250 Hz)."""
+    imu_rate_hz: float = 0.0
     gps_rate_hz: float = 10.0
     accel_noise_density: float = 0.0     # m/s²/√Hz
     accel_bias_m_s2: tuple = (0.0, 0.0, 0.0)
@@ -46,11 +48,15 @@ class SensorModel(NamedTuple):
     gps_vel_noise_m_s: float = 0.0
     seed: int = 0
 
-    def accel_sigma(self) -> float:
-        return self.accel_noise_density * math.sqrt(self.imu_rate_hz)
+    def rate_hz(self, dt: float) -> float:
+        """The frame rate for a plant step ``dt``."""
+        return self.imu_rate_hz if self.imu_rate_hz > 0 else 1.0 / dt
 
-    def gyro_sigma(self) -> float:
-        return self.gyro_noise_density * math.sqrt(self.imu_rate_hz)
+    def accel_sigma(self, dt: float) -> float:
+        return self.accel_noise_density * math.sqrt(self.rate_hz(dt))
+
+    def gyro_sigma(self, dt: float) -> float:
+        return self.gyro_noise_density * math.sqrt(self.rate_hz(dt))
 
     @classmethod
     def zero_noise(cls, **rates) -> "SensorModel":
@@ -122,9 +128,10 @@ def pressure_altitude(p_hpa: float) -> float:
     return T0_K / LAPSE_K_M * (1.0 - (p_hpa / P0_HPA) ** (1.0 / BARO_EXP))
 
 
-def imu_sample(state, accel_frd, model: SensorModel, n) -> Imu:
-    """One HIL_SENSOR frame. ``n``: N_IMU_DRAWS standard normal draws."""
-    sa, sg = model.accel_sigma(), model.gyro_sigma()
+def imu_sample(state, accel_frd, model: SensorModel, n, dt: float = 0.001) -> Imu:
+    """One HIL_SENSOR frame. ``n``: N_IMU_DRAWS standard normal draws; ``dt`` the plant step
+    (for the frame rate when the model gives none)."""
+    sa, sg = model.accel_sigma(dt), model.gyro_sigma(dt)
     ba, bg = model.accel_bias_m_s2, model.gyro_bias_rad_s
     acc = tuple(accel_frd[i] + ba[i] + sa * n[i] for i in range(3))
     rates = (state[9], -state[10], -state[11])   # Euler-angle rates as body rates (the model's)
@@ -180,7 +187,7 @@ def sensor_model(vehicle) -> SensorModel:
     d = SensorModel()
     pos = dict(lo=0.0, hi=1e3)
     m = SensorModel(
-        imu_rate_hz=t.number("imu_rate_hz", d.imu_rate_hz, lo=1.0, hi=10000.0),
+        imu_rate_hz=t.number("imu_rate_hz", d.imu_rate_hz, lo=0.0, hi=10000.0),
         gps_rate_hz=t.number("gps_rate_hz", d.gps_rate_hz, lo=0.1, hi=1000.0),
         accel_noise_density=t.number("accel_noise_density", 0.0, **pos),
         accel_bias_m_s2=tuple(t.numbers("accel_bias_m_s2", 3, d.accel_bias_m_s2)),

@@ -59,7 +59,7 @@ class Px4Autopilot(NodeBase):
         from ..core.sensors import sensor_model
         model = sensor_model(scenario.vehicle)
         if rate_hz is None:   # the vehicle file's sensor rate, as the simulator reads it too
-            rate_hz = model.imu_rate_hz
+            rate_hz = model.rate_hz(scenario.dt_s)
         # the magnetic model (PX4 looks the declination up in its world model from the GPS
         # position; ours is the vehicle file's field, which the simulator reads too)
         mn, me, _ = model.mag_field_ned_gauss

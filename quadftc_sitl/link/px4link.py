@@ -3,7 +3,9 @@
 ``quadftc vehicle --px4 [tcpin:127.0.0.1:4560]``: the vehicle listens on TCP; the autopilot
 (PX4 SITL's ``simulator_mavlink``, or ``quadftc controller --px4``) connects and sends its
 HEARTBEAT first; nothing is simulated before it. Then, per sensor frame (every
-``1 / (imu_rate_hz dt)``-th plant step: 250 Hz = every 4th step at 1 kHz), of simulated time:
+``1 / (imu_rate_hz dt)``-th plant step, ``[sensors] imu_rate_hz`` of the vehicle file: 250 Hz
+as PX4 = every 4th step at 1 kHz; none given: every step, the rate the laws' gains were chosen
+for), of simulated time:
 
 * HIL_SENSOR, ``id`` 0, ``time_usec`` = simulated time (PX4 sets its lockstep clock from it),
   ``fields_updated`` = accel | gyro | mag | baro groups (0x1BFF: bits 0-8, 9 abs_pressure,
@@ -50,7 +52,8 @@ class Px4SimLink:
         self.plant = plant
         self.model = sn.sensor_model(plant.vehicle)
         self.rng = np.random.default_rng(self.model.seed)
-        self.every = max(1, int(round(1.0 / (self.model.imu_rate_hz * dt))))
+        self.dt = dt
+        self.every = max(1, int(round(1.0 / (self.model.rate_hz(dt) * dt))))
         self.gps_every_us = int(round(1e6 / self.model.gps_rate_hz))
         self.next_gps_us = 0
         self.gt_interval_us = 0          # 0: with every frame; -1: off
@@ -84,7 +87,7 @@ class Px4SimLink:
         """HIL_SENSOR (+ HIL_GPS, HIL_STATE_QUATERNION when due) for the current step."""
         t_us = plant.time_usec
         n = self.rng.standard_normal(sn.N_IMU_DRAWS)
-        imu = sn.imu_sample(plant.state, self._accel(), self.model, n)
+        imu = sn.imu_sample(plant.state, self._accel(), self.model, n, self.dt)
         out = [M.MAVLink_hil_sensor_message(
             t_us, *imu.acc, *imu.gyro, *imu.mag, imu.abs_pressure_hpa, 0.0, imu.pressure_alt_m,
             imu.temperature_c, sn.ALL_BITS, 0)]
