@@ -130,7 +130,8 @@ def controller_step(fc: FlightController, hil: HilState) -> tuple[Observation, t
     decode_state_into_obs(hil, fc.obs)
     u = fc.update_array()
     v = fc.vehicle
-    return observation_of(fc.obs), encode_motors(u, v.u_min, v.u_max)
+    return observation_of(fc.obs), encode_motors(u, v.u_min, v.u_max,
+                                                 v.command_map == "speed")
 
 
 def vehicle_step(plant: Plant, controls):
@@ -138,7 +139,7 @@ def vehicle_step(plant: Plant, controls):
     (NaN, inf, outside [0, 1]) is refused and counted; the plant holds the last good one.
     Returns the motor commands taken, or None if the command was refused."""
     v = plant.vehicle
-    u = decode_motors(controls, v.u_min, v.u_max)
+    u = decode_motors(controls, v.u_min, v.u_max, speed=v.command_map == "speed")
     if u is None:
         plant.accept(None)   # counts the refusal in plant.rejected_commands
     plant.step(u)
@@ -163,7 +164,9 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
     n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
     lw = fc.law
     out = flight_arrays(n, len(lw.INTERNALS))
-    if lw.compiled:
+    # the compiled loop maps commands linearly in thrust; a rotor-speed map (Gazebo's) flies
+    # the same steps through the Python wrappers
+    if lw.compiled and scenario.vehicle.command_map != "speed":
         args = ((lw.g, lw.model, lw.dt, lw.torque_limit, lw.state),
                 (fc.const, fc.ref_offsets, fc.ref_sines), (plant.const, plant.arrays),
                 _events(scenario))

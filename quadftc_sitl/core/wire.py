@@ -22,6 +22,7 @@ shell the link processes call; the in-process flight loop calls the compiled one
 from __future__ import annotations
 
 import math
+import struct
 from typing import NamedTuple
 
 import numpy as np
@@ -264,21 +265,29 @@ def state_is_finite(h: HilState) -> bool:
     return all(math.isfinite(v) for v in vals)
 
 
-def encode_motors(u, u_min: float, u_max: float) -> tuple[float, ...]:
+def encode_motors(u, u_min: float, u_max: float, speed: bool = False) -> tuple[float, ...]:
     """Motor commands -> HIL_ACTUATOR_CONTROLS.controls (16 float32, motors in [0, 1] first).
 
     controls[i] = (u_i - u_min) / (u_max - u_min), clipped to [0, 1]: PX4 simulators read motor
-    channels as normalised thrust commands in [0, 1].
+    channels as normalised thrust commands in [0, 1] (PX4's SIH, the paper's vehicle).
+    ``speed``: the rotor speed √u is linear in the command instead (Gazebo's motor model,
+    ω = ω_min + c (ω_max - ω_min), thrust = K ω²): the same map on √u, √u_min, √u_max.
     """
     c = np.empty(N_CONTROLS)
-    _encode_motors(np.ascontiguousarray(u, dtype=np.float64), float(u_min), float(u_max), c)
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    if speed:
+        _encode_motors(np.sqrt(np.maximum(u, 0.0)), math.sqrt(u_min), math.sqrt(u_max), c)
+    else:
+        _encode_motors(u, float(u_min), float(u_max), c)
     return tuple(c.tolist())
 
 
-def decode_motors(controls, u_min: float, u_max: float, n: int = 4) -> tuple[float, ...] | None:
+def decode_motors(controls, u_min: float, u_max: float, n: int = 4,
+                  speed: bool = False) -> tuple[float, ...] | None:
     """HIL_ACTUATOR_CONTROLS.controls -> motor commands, or None if any motor value is unusable.
 
     A NaN, an infinity or a value outside [0, 1] is refused here, before it can reach the plant.
+    ``speed``: the inverse of :func:`encode_motors`'s speed map (u = ω²).
     """
     try:
         c = np.ascontiguousarray(controls, dtype=np.float64)
@@ -287,6 +296,33 @@ def decode_motors(controls, u_min: float, u_max: float, n: int = 4) -> tuple[flo
     if c.ndim != 1 or c.shape[0] < n:
         return None
     u = np.empty(n)
+    if speed:
+        if not _decode_motors(c, int(n), math.sqrt(u_min), math.sqrt(u_max), u):
+            return None
+        return tuple((u * u).tolist())
     if not _decode_motors(c, int(n), float(u_min), float(u_max), u):
         return None
     return tuple(u.tolist())
+
+
+_F1 = struct.Struct("<f")
+
+
+def f32_decimal(v: float) -> float:
+    """The shortest decimal that a float32 ``v`` is the rounding of (0.2f -> 0.2).
+
+    MAVLink carries command and parameter values as float32, so a loss of 0.2 arrives as
+    0.20000000298. Reading it back as the decimal a person (or a scenario file) wrote keeps a
+    fault injected over MAVLink identical to the scenario's float64 value, hence a flight over
+    UDP identical to ``sim.simulate``."""
+    if not math.isfinite(v):
+        return v
+    try:
+        want = _F1.pack(v)
+    except OverflowError:   # not a float32 at all: nothing to undo
+        return v
+    for p in range(1, 10):
+        d = float(f"{v:.{p}g}")
+        if _F1.pack(d) == want:
+            return d
+    return v
