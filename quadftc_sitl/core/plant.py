@@ -2,8 +2,9 @@
 
 ``Plant.step(u)`` takes the four motor commands as the controller sent them, refuses them if
 any is not finite (the last good command is held instead, and counted), then the compiled
-:func:`plant_step` saturates them to the motor range, applies each motor's loss of
-effectiveness, mixes them into (U_T, U_φ, U_θ, U_ψ) with the *plant's* geometry (Eq. 7) and
+:func:`plant_step` saturates them to the motor range, passes them through the rotors' optional
+first-order lag (:func:`rotor_lag_into`; none for the paper's vehicle), applies each motor's loss
+of effectiveness, mixes them into (U_T, U_φ, U_θ, U_ψ) with the *plant's* geometry (Eq. 7) and
 integrates one RK4 step of Eq. 8. ``Plant`` is the Python shell; the in-process flight loop calls
 the same compiled function on the same arrays.
 """
@@ -28,6 +29,7 @@ class PlantConst(NamedTuple):
     u_max: float
     dt: float
     disturbance: DisturbanceConst
+    lag: "RotorLag"
 
 
 class PlantArrays(NamedTuple):
@@ -39,13 +41,50 @@ class PlantArrays(NamedTuple):
     rk: np.ndarray              # (5, 12) RK4 scratch
     wrench: np.ndarray          # (4,)
     zeta: np.ndarray            # (6,)
+    rotor: np.ndarray           # (4,) each rotor's output in command units (the lag's state)
+
+
+class RotorLag(NamedTuple):
+    """The rotors' first-order lag τ ṙ = u - r over one step of ``dt`` with u held (``tau_s``
+    0 = none: the rotors make the saturated command at once, the paper's vehicle)."""
+    tau_s: float
+    decay: float                # exp(-dt/τ): r after one step = u + (r - u) decay
+    mean_gain: float            # (1 - decay) τ/dt: the step's mean of r = u + (r - u) mean_gain
+
+    @classmethod
+    def of(cls, tau_s: float, dt: float) -> "RotorLag":
+        tau_s, dt = float(tau_s), float(dt)
+        if tau_s <= 0.0:
+            return cls(0.0, 0.0, 0.0)
+        decay = math.exp(-dt / tau_s)
+        return cls(tau_s, decay, -math.expm1(-dt / tau_s) * tau_s / dt)
+
+
+@njit
+def rotor_lag_into(lag, u, r, out):
+    """First-order rotor lag τ ṙ = u - r, solved exactly over the step with the saturated command
+    ``u`` held (zero-order hold, as the body's RK4 holds the wrench): ``out`` gets the mean of
+    r(t) over the step, u + (r - u)(1 - e^(-dt/τ)) τ/dt (the rotors' impulse over the step is
+    then exact), and the state ``r`` moves to its end-of-step value u + (r - u) e^(-dt/τ).
+    With ``tau_s`` = 0 the command passes through untouched (bit-identical to no lag)."""
+    if lag.tau_s <= 0.0:
+        for i in range(u.shape[0]):
+            r[i] = u[i]
+            out[i] = u[i]
+        return
+    for i in range(u.shape[0]):
+        ui = u[i]               # ``out`` may be ``u``
+        d = r[i] - ui
+        out[i] = ui + d * lag.mean_gain
+        r[i] = ui + d * lag.decay
 
 
 @njit
 def plant_step(c, a, step_index):
-    """Step ``step_index`` -> ``step_index + 1`` with the command ``a.last_u``: saturate, faults,
-    Eq. 7, ζ(t) of Eq. 8, RK4."""
+    """Step ``step_index`` -> ``step_index + 1`` with the command ``a.last_u``: saturate, rotor
+    lag, faults, Eq. 7, ζ(t) of Eq. 8, RK4."""
     saturate_into(a.last_u, c.u_min, c.u_max, a.applied)
+    rotor_lag_into(c.lag, a.applied, a.rotor, a.applied)
     apply_loss_into(a.applied, a.loss, a.applied)
     mix_into(c.A, a.applied, a.wrench)
     zeta_into(c.disturbance, step_index * c.dt, a.zeta)
@@ -76,7 +115,8 @@ class Plant:
         self.dt = float(dt)
         self.disturbance = disturbance or Disturbance()
         self.const = PlantConst(self.params, self.mixer.A, self.mixer.u_min, self.mixer.u_max,
-                                self.dt, self.disturbance.const())
+                                self.dt, self.disturbance.const(),
+                                RotorLag.of(vehicle.rotor_time_constant_s, self.dt))
         self.faults = FaultState(len(vehicle.motors))
         n = len(vehicle.motors)
         x = np.zeros(N_STATE)
@@ -84,7 +124,8 @@ class Plant:
         x[3:6] = [float(a) for a in initial_attitude]
         hover = np.full(n, vehicle.hover_u)
         self.arrays = PlantArrays(x, hover, hover.copy(), self.faults.loss,
-                                  np.zeros((5, N_STATE)), np.zeros(4), np.zeros(6))
+                                  np.zeros((5, N_STATE)), np.zeros(4), np.zeros(6),
+                                  hover.copy())
         self.step_index = 0
         self.rejected_commands = 0
         # the argument types are the same for every Plant: one lookup per process

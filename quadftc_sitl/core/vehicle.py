@@ -48,6 +48,9 @@ class Vehicle:
     # paper's vehicle, PX4's SIH) or "speed" (the rotor speed sqrt(u) linear in c, u ~ ω²:
     # Gazebo's motor model). core.wire.encode_motors / decode_motors.
     command_map: str = "thrust"
+    # The rotors' first-order lag on u (τ u̇_rotor = u - u_rotor); 0 = none, the paper's vehicle.
+    # core.plant.rotor_lag_into
+    rotor_time_constant_s: float = 0.0
 
     # -- Eq. 7 ---------------------------------------------------------------------------
     def mixer_matrix(self) -> np.ndarray:
