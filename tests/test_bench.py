@@ -60,11 +60,18 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     # 9 real-time pace (a figure, not a verdict on this machine)
     rt = res["realtime"]
     assert rt["pace"] > 0 and rt["sim_s"] > 0 and rt["steps"] == 1000 and rt["overruns"] >= 0
+    # 10 the PX4 sensor frame and filter update, compiled, beside the plain-Python ones
+    assert res["sensors"]["compiled"] is True
+    for k in ("frame", "filter"):
+        assert 0 < res["sensors"][k]["median_us"] <= res["sensors"][k]["p99_us"]
+    if res.get("sensors_before") is not None:
+        assert res["sensors_before"]["compiled"] is False
+        assert "plain Python" in p.stdout
     # the table has every row and the verdict column
     for label in ("1 raw UDP round trip, spinning", "2 lockstep SITL + MCAP",
                   "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
                   "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
                   "9 real-time pace", "5 plant step, compiled", "8 process start, warm cache",
-                  "NUMBA_DISABLE_JIT=1", "met?"):
+                  "NUMBA_DISABLE_JIT=1", "10 PX4 sensor frame", "met?"):
         assert label in p.stdout, label

@@ -38,6 +38,11 @@ plain Python) beside 4 and 5 too.
     FlightLog and report afterwards (VmHWM reset with /proc/self/clear_refs); and memory
     flatness: a 1-minute flight vs a long one (as long as fits the budget, up to 10 min),
     recording on, each process within 10 %
+ 10. the PX4 link's per-frame sensor path and the autopilot's filter update: one HIL_SENSOR frame
+    (specific force + IMU/mag/baro, a HIL_GPS fix every 100th) and one complementary-filter
+    update, through the shells the PX4 link and autopilot call, median and p99 µs; beside the
+    plain-Python sensor model and filter of ``--sensors-baseline`` (default 2e4f7aa, the last
+    commit before they were compiled), measured in a subprocess of the same run.
  9. real-time mode (``--realtime``, speed 1): the pace the vehicle keeps by the wall clock over
     a flight, simulated seconds per wall second from its own HIL_STATE_QUATERNION frames in
     the MCAP (log_time = simulated, publish_time = wall), beside 1.0 (the wall clock itself);
@@ -71,6 +76,7 @@ LAW = "nn_anftsmc"
 PAYLOAD = bytes(60)
 BUDGET_S = 330.0          # the whole run stays under six minutes
 BASELINE = "74c2d2f"      # the last commit with the pure-Python flight core
+SENSORS_BASELINE = "2e4f7aa"   # the last commit with the plain-Python sensor model and filter
 
 _ECHO = r"""
 import select, socket, sys
@@ -238,6 +244,64 @@ def compiled_steps(n: int, batch: int = 100) -> dict:
     return out
 
 
+def sensor_steps(n: int) -> dict:
+    """Figure 10: one PX4-link sensor frame and one filter update, through the Python shells
+    (this source: ``SensorFrames`` and ``estimator.Filter``; an older one: the plain-Python
+    ``imu_sample`` / ``gps_fix`` / ``estimator.update`` it had)."""
+    import numpy as np
+
+    from quadftc_sitl.controllers import estimator as est
+    from quadftc_sitl.core import sensors as sn
+    model = sn.SensorModel(accel_noise_density=0.004, gyro_noise_density=0.0003,
+                           mag_noise_gauss=0.002, baro_noise_hpa=0.02, gps_pos_noise_m=0.3,
+                           gps_vel_noise_m_s=0.05)
+    rng = np.random.default_rng(0)
+    xs = rng.normal(0.0, 0.3, (n, 12))
+    draws, gdraws = rng.standard_normal((n, sn.N_IMU_DRAWS)), rng.standard_normal((n, 6))
+    drag, a_ned = (0.01, 0.01, 0.01), (0.0, 0.1, -0.05)
+    clock = time.perf_counter_ns
+    compiled = hasattr(sn, "SensorFrames")
+    if compiled:
+        sf, filt = sn.SensorFrames(model, 0.001), est.Filter()
+
+        def frame(k):
+            imu = sf.imu_frame(xs[k], 17.4, 1.776, drag, draws[k])
+            if k % 100 == 0:
+                sf.gps_frame(xs[k], gdraws[k])
+            return imu
+
+        def update(imu):
+            filt.update(imu.gyro, imu.acc, imu.mag, a_ned, 0.001, 5.0, 0.0)
+    else:
+        fs = [est.FilterState()]
+
+        def frame(k):
+            x = xs[k].tolist()   # the old link passed plant.state, a list
+            acc = sn.specific_force_frd(x, 17.4, 1.776, drag)
+            imu = sn.imu_sample(x, acc, model, draws[k], 0.001)
+            if k % 100 == 0:
+                sn.gps_fix(x, model, gdraws[k])
+            return imu
+
+        def update(imu):
+            fs[0] = est.update(fs[0], imu.gyro, imu.acc, imu.mag, a_ned, 0.001, 5.0, 0.0)
+    frame(0)
+    update(frame(1))    # compile or load from the cache first
+    tf, tu = [], []
+    for k in range(n):
+        t0 = clock()
+        imu = frame(k)
+        t1 = clock()
+        update(imu)
+        tu.append(clock() - t1)
+        tf.append(t1 - t0)
+
+    def stats(ts):
+        ts.sort()
+        return {"median_us": ts[len(ts) // 2] / 1e3, "p99_us": ts[int(len(ts) * 0.99)] / 1e3}
+    return {"compiled": compiled, "frame": stats(tf), "filter": stats(tu)}
+
+
 _START = r"""
 import sys, time, json
 t0 = time.perf_counter()
@@ -302,6 +366,8 @@ if "in_process" in what:
     out["in_process"] = bench.in_process(what["in_process"])
 if "controller" in what:
     out["controller"] = bench.controller_steps(what["controller"])
+if "sensors" in what:
+    out["sensors"] = bench.sensor_steps(what["sensors"])
 print(json.dumps(out))
 """
 
@@ -598,6 +664,16 @@ def rows(res: dict) -> list[tuple]:
                         f"{b:.1f} MiB ({mem['long']['sim_s']:.0f} s)",
                         f"{a:.1f} MiB ({mem['short']['sim_s']:.0f} s)", f"{b / a:.3f}",
                         "<= 1.10", b / a <= 1.10))
+    se, seb = res.get("sensors"), res.get("sensors_before")
+    if se:
+        for key, label in (("frame", "10 PX4 sensor frame (+ GPS 1/100)"),
+                           ("filter", "10 complementary filter update")):
+            now, old = se[key], (seb or {}).get(key)
+            out.append((f"{label}, compiled", f"median {now['median_us']:.1f} µs, p99 "
+                        f"{now['p99_us']:.1f} µs",
+                        f"plain Python {old['median_us']:.1f} µs" if old else "(no baseline)",
+                        f"{old['median_us'] / now['median_us']:.1f}x" if old else "", "",
+                        None))
     rt = res.get("realtime")
     if rt is not None:
         late = rt["late"] / rt["steps"] if rt["steps"] else 0.0
@@ -633,6 +709,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="tiny configuration (for the tests)")
     ap.add_argument("--baseline", default=BASELINE,
                     help=f"commit whose source is 'today' (default {BASELINE}; 'none' to skip)")
+    ap.add_argument("--sensors-baseline", default=SENSORS_BASELINE,
+                    help="commit whose plain-Python sensor model and filter are figure 10's "
+                         f"baseline (default {SENSORS_BASELINE}; 'none' to skip)")
     ap.add_argument("--flight-child", metavar="SPEC", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.flight_child:
@@ -665,6 +744,12 @@ def main(argv=None) -> int:
         if base is not None:
             stage("today", other_source, base, {"in_process": 0.5 if q else 20.0,
                                                 "controller": 300 if q else 20000})
+        stage("sensors", sensor_steps, 300 if q else 20000)
+        sbase = None if a.sensors_baseline == "none" else \
+            extract_baseline(a.sensors_baseline, work)
+        if sbase is not None:
+            stage("sensors_before", lambda: other_source(
+                sbase, {"sensors": 300 if q else 20000})["sensors"])
         stage("mcap", mcap_figures, 600 if q else 50000)
         full = SCENARIO
         steps = 400 if q else None          # None: the whole 100 s

@@ -15,12 +15,22 @@ State: Euler angles in NED/FRD (roll, pitch, yaw). Per sensor frame (dt):
 4. blend: angle += (dt / τ) · wrap(measured - angle), τ = ``tau_s`` (5 s): the gyro for the
    fast part, the references for the drift.
 
-Plain functions over floats and a NamedTuple (per-step code in the compiled core's style).
+Per-step compiled code in the core's style (``core/jit.py``): :func:`update_into` works on the
+filter's state array (F_* indices) in place; :func:`update` is the Python shell over the
+:class:`FilterState` named tuple.
 """
 from __future__ import annotations
 
 import math
 from typing import NamedTuple
+
+import numpy as np
+
+from ..core.jit import entry, njit
+
+# the filter's state array
+F_ROLL, F_PITCH, F_YAW, F_STARTED = range(4)
+N_FILTER = 4
 
 
 class FilterState(NamedTuple):
@@ -30,48 +40,111 @@ class FilterState(NamedTuple):
     started: bool = False
 
 
-def _wrap(a: float) -> float:
+@njit
+def wrap(a):
+    """An angle into [-π, π)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def _rot_t(roll: float, pitch: float, yaw: float, v):
-    """R(roll, pitch, yaw)ᵀ v (NED -> body FRD), ZYX."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
-    r = ((cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy),
-         (cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy),
-         (-sp, sr * cp, cr * cp))
-    return tuple(r[0][i] * v[0] + r[1][i] * v[1] + r[2][i] * v[2] for i in range(3))
-
-
-def tilt_from_gravity(g_body) -> tuple[float, float]:
-    gx, gy, gz = g_body
+@njit
+def tilt_from_gravity_(gx, gy, gz):
+    """(roll, pitch) of the body whose FRD axes see gravity as (gx, gy, gz) (step 2)."""
     return math.atan2(gy, gz), math.atan2(-gx, math.sqrt(gy * gy + gz * gz))
 
 
-def heading_from_mag(mag, roll: float, pitch: float, declination: float) -> float:
-    mx, my, mz = mag
+@njit
+def heading_from_mag_(mx, my, mz, roll, pitch, declination):
+    """Tilt-compensated heading from the magnetometer (step 3)."""
     cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
     xh = mx * cp + my * sr * sp + mz * cr * sp
     yh = my * cr - mz * sr
-    return _wrap(math.atan2(-yh, xh) + declination)
+    return wrap(math.atan2(-yh, xh) + declination)
+
+
+@njit
+def update_into(s, gyro, acc, mag, has_mag, a_ned, dt, tau_s, declination):
+    """One frame (steps 1-4) on the state array ``s`` in place. ``has_mag`` False: no heading
+    correction this frame (``mag`` is then not read)."""
+    if s[F_STARTED] == 0.0:   # first frame: the references alone
+        roll, pitch = tilt_from_gravity_(-acc[0], -acc[1], -acc[2])
+        s[F_ROLL], s[F_PITCH] = roll, pitch
+        s[F_YAW] = heading_from_mag_(mag[0], mag[1], mag[2], roll, pitch, declination) \
+            if has_mag else 0.0
+        s[F_STARTED] = 1.0
+        return
+    roll = s[F_ROLL] + gyro[0] * dt
+    pitch = s[F_PITCH] + gyro[1] * dt
+    yaw = s[F_YAW] + gyro[2] * dt
+    k = min(1.0, dt / tau_s)
+    # R(roll, pitch, yaw)ᵀ a_NED (NED -> body FRD, ZYX)
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    a0, a1, a2 = a_ned[0], a_ned[1], a_ned[2]
+    ab0 = cp * cy * a0 + cp * sy * a1 + -sp * a2
+    ab1 = (sr * sp * cy - cr * sy) * a0 + (sr * sp * sy + cr * cy) * a1 + sr * cp * a2
+    ab2 = (cr * sp * cy + sr * sy) * a0 + (cr * sp * sy - sr * cy) * a1 + cr * cp * a2
+    rm, pm = tilt_from_gravity_(ab0 - acc[0], ab1 - acc[1], ab2 - acc[2])
+    roll += k * wrap(rm - roll)
+    pitch += k * wrap(pm - pitch)
+    if has_mag:
+        yaw += k * wrap(heading_from_mag_(mag[0], mag[1], mag[2], roll, pitch, declination)
+                        - yaw)
+    s[F_ROLL], s[F_PITCH], s[F_YAW] = roll, pitch, wrap(yaw)
+
+
+# -- the Python shell ---------------------------------------------------------------------------
+
+def _wrap(a: float) -> float:
+    return wrap(float(a))
+
+
+def tilt_from_gravity(g_body) -> tuple[float, float]:
+    gx, gy, gz = (float(v) for v in g_body)
+    return tilt_from_gravity_(gx, gy, gz)
+
+
+def heading_from_mag(mag, roll: float, pitch: float, declination: float) -> float:
+    mx, my, mz = (float(v) for v in mag)
+    return heading_from_mag_(mx, my, mz, float(roll), float(pitch), float(declination))
+
+
+class Filter:
+    """The filter of one flight: its state array and preallocated inputs, the compiled entry
+    point found once (the PX4-style autopilot calls this every sensor frame)."""
+
+    def __init__(self):
+        self.s = np.zeros(N_FILTER)
+        self._in = np.zeros((4, 3))    # gyro, acc, mag, a_ned
+        self._update = entry(update_into, self.s, self._in[0], self._in[1], self._in[2], True,
+                             self._in[3], 0.001, 1.0, 0.0, key=Filter)
+
+    def update(self, gyro, acc, mag, a_ned, dt: float, tau_s: float,
+               declination: float) -> FilterState:
+        """One frame; ``mag`` None: no heading correction this frame."""
+        i = self._in
+        i[0], i[1], i[3] = gyro, acc, a_ned
+        if mag is not None:
+            i[2] = mag
+        self._update(self.s, i[0], i[1], i[2], mag is not None, i[3], float(dt), float(tau_s),
+                     float(declination))
+        return self.state
+
+    @property
+    def state(self) -> FilterState:
+        r, p, y, st = self.s.tolist()
+        return FilterState(r, p, y, st != 0.0)
 
 
 def update(s: FilterState, gyro, acc, mag, a_ned, dt: float, tau_s: float,
            declination: float) -> FilterState:
-    """One frame. ``mag`` None: no heading correction this frame."""
-    if not s.started:   # first frame: the references alone
-        roll, pitch = tilt_from_gravity(tuple(-x for x in acc))
-        yaw = heading_from_mag(mag, roll, pitch, declination) if mag is not None else 0.0
-        return FilterState(roll, pitch, yaw, True)
-    roll = s.roll + gyro[0] * dt
-    pitch = s.pitch + gyro[1] * dt
-    yaw = s.yaw + gyro[2] * dt
-    k = min(1.0, dt / tau_s)
-    ab = _rot_t(roll, pitch, yaw, a_ned)
-    rm, pm = tilt_from_gravity((ab[0] - acc[0], ab[1] - acc[1], ab[2] - acc[2]))
-    roll += k * _wrap(rm - roll)
-    pitch += k * _wrap(pm - pitch)
+    """One frame from the named-tuple state (a new state). ``mag`` None: no heading correction
+    this frame."""
+    arr = np.array([s.roll, s.pitch, s.yaw, 1.0 if s.started else 0.0])
+    v = np.zeros((4, 3))
+    v[0], v[1], v[3] = gyro, acc, a_ned
     if mag is not None:
-        yaw += k * _wrap(heading_from_mag(mag, roll, pitch, declination) - yaw)
-    return FilterState(roll, pitch, _wrap(yaw), True)
+        v[2] = mag
+    update_into(arr, v[0], v[1], v[2], mag is not None, v[3], float(dt), float(tau_s),
+                float(declination))
+    r, p, y, st = arr.tolist()
+    return FilterState(r, p, y, st != 0.0)

@@ -1,10 +1,11 @@
 """The sensors a PX4-style simulator reports (HIL_SENSOR, HIL_GPS), from the plant's truth.
 
-Pure functions over small float tuples: the truth goes in, with the noise draws (standard
-normal samples, drawn by the caller from a seeded generator) and the :class:`SensorModel`; the
-measurement comes out, in PX4's units and frames (body FRD, NED; m/s², rad/s, gauss, hPa,
-degE7, mm, cm/s). No I/O and no randomness here, so the same draws give the same
-measurements, compiled or not.
+Per-step compiled code in the core's style (``core/jit.py``): the truth state (12 floats),
+the noise draws (standard normal samples, drawn by the caller from a seeded numpy Generator,
+so the randomness stays in Python and a seed gives one flight) and the constants of
+:class:`SensorConst` go in; the measurement comes out into a small array, in PX4's units and
+frames (body FRD, NED; m/s², rad/s, gauss, hPa, degE7, mm, cm/s). No I/O and no randomness in
+the compiled part; ``imu_sample`` / ``gps_fix`` are the Python shells returning named tuples.
 
 Noise: a white-noise density ND (unit/√Hz) sampled at f Hz has per-sample standard deviation
 ND·√f (the discrete-time convention of Kalibr and PX4's SIH). Biases are constant per axis.
@@ -16,8 +17,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numpy as np
+
+from .jit import entry, njit
 from .wire import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST, _DEG_PER_M_NORTH,
-                   euler_to_quaternion)
+                   euler_to_quaternion_)
 
 # HIL_SENSOR.fields_updated bits (MAVLink common.xml; PX4's SensorSource groups)
 ACCEL_BITS = 0b111
@@ -67,6 +71,37 @@ class SensorModel(NamedTuple):
 N_IMU_DRAWS, N_GPS_DRAWS = 10, 6
 
 
+class SensorConst(NamedTuple):
+    """What the compiled sensor functions read of a :class:`SensorModel` at a plant step: the
+    per-sample standard deviations and the constant biases and field."""
+    accel_sigma: float
+    gyro_sigma: float
+    accel_bias: tuple
+    gyro_bias: tuple
+    mag_sigma: float
+    mag_field_ned: tuple
+    baro_sigma_hpa: float
+    gps_pos_sigma_m: float
+    gps_vel_sigma_m_s: float
+
+    @classmethod
+    def of(cls, model: SensorModel, dt: float) -> "SensorConst":
+        f3 = lambda v: tuple(float(x) for x in v)   # noqa: E731
+        return cls(float(model.accel_sigma(dt)), float(model.gyro_sigma(dt)),
+                   f3(model.accel_bias_m_s2), f3(model.gyro_bias_rad_s),
+                   float(model.mag_noise_gauss), f3(model.mag_field_ned_gauss),
+                   float(model.baro_noise_hpa), float(model.gps_pos_noise_m),
+                   float(model.gps_vel_noise_m_s))
+
+
+# the HIL_SENSOR frame as imu_sample_into writes it (floats) ...
+S_ACC, S_GYRO, S_MAG, S_ABS_PRESSURE, S_PRESSURE_ALT, S_TEMPERATURE = 0, 3, 6, 9, 10, 11
+N_IMU_OUT = 12
+# ... and the HIL_GPS fix as gps_fix_into writes it (int64)
+G_LAT, G_LON, G_ALT, G_VN, G_VE, G_VD, G_VEL, G_COG = range(8)
+N_GPS_OUT = 8
+
+
 class Imu(NamedTuple):
     acc: tuple        # m/s², body FRD (at rest: (0, 0, -g))
     gyro: tuple       # rad/s, body FRD
@@ -87,87 +122,192 @@ class Gps(NamedTuple):
     cog: int          # cdeg, 65535 unknown
 
 
-def _rot(phi: float, th: float, psi: float):
-    """Body -> world rotation of the paper's ZYX angles (rows)."""
+@njit
+def rot_into(phi, th, psi, r):
+    """Body -> world rotation of the paper's ZYX angles, into the (3, 3) ``r``."""
     cphi, sphi, cth, sth, cpsi, spsi = (math.cos(phi), math.sin(phi), math.cos(th),
                                         math.sin(th), math.cos(psi), math.sin(psi))
-    return ((cth * cpsi, sphi * sth * cpsi - cphi * spsi, cphi * sth * cpsi + sphi * spsi),
-            (cth * spsi, sphi * sth * spsi + cphi * cpsi, cphi * sth * spsi - sphi * cpsi),
-            (-sth, sphi * cth, cphi * cth))
+    r[0, 0], r[0, 1], r[0, 2] = cth * cpsi, sphi * sth * cpsi - cphi * spsi, \
+        cphi * sth * cpsi + sphi * spsi
+    r[1, 0], r[1, 1], r[1, 2] = cth * spsi, sphi * sth * spsi + cphi * cpsi, \
+        cphi * sth * spsi - sphi * cpsi
+    r[2, 0], r[2, 1], r[2, 2] = -sth, sphi * cth, cphi * cth
 
 
-def specific_force_frd(state, thrust_n: float, mass_kg: float, drag_k123) -> tuple:
+@njit
+def specific_force_frd_into(x, thrust_n, mass_kg, k1, k2, k3, out):
     """What an accelerometer measures (m/s², body FRD): the non-gravitational force per unit
-    mass of Eq. 8, thrust along body z and the linear drag, rotated into the body."""
-    _, _, _, phi, th, psi, vx, vy, vz = state[:9]
-    r = _rot(phi, th, psi)
-    k1, k2, k3 = drag_k123
-    fw = (thrust_n * r[0][2] - k1 * vx, thrust_n * r[1][2] - k2 * vy,
-          thrust_n * r[2][2] - k3 * vz)
-    fb = [(r[0][i] * fw[0] + r[1][i] * fw[1] + r[2][i] * fw[2]) / mass_kg for i in range(3)]
-    return (fb[0], -fb[1], -fb[2])   # FLU -> FRD
+    mass of Eq. 8, thrust along body z and the linear drag K1..K3, rotated into the body."""
+    r = np.empty((3, 3))
+    rot_into(x[3], x[4], x[5], r)
+    fw0 = thrust_n * r[0, 2] - k1 * x[6]
+    fw1 = thrust_n * r[1, 2] - k2 * x[7]
+    fw2 = thrust_n * r[2, 2] - k3 * x[8]
+    for i in range(3):
+        fb = (r[0, i] * fw0 + r[1, i] * fw1 + r[2, i] * fw2) / mass_kg
+        out[i] = fb if i == 0 else -fb     # FLU -> FRD
 
 
-def _quat_rot_t(q, v):
-    """R(q)^T v: a NED vector in body FRD, q = (w, x, y, z) body -> NED."""
-    w, x, y, z = q
-    r = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-         (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-         (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
-    return tuple(r[0][i] * v[0] + r[1][i] * v[1] + r[2][i] * v[2] for i in range(3))
-
-
-def baro(alt_msl_m: float) -> tuple[float, float]:
+@njit
+def baro_(alt_msl_m):
     """ISA pressure (hPa) and temperature (°C) at ``alt_msl_m``."""
     t = T0_K - LAPSE_K_M * alt_msl_m
     return P0_HPA * (t / T0_K) ** BARO_EXP, t - 273.15
 
 
-def pressure_altitude(p_hpa: float) -> float:
-    """The inverse of :func:`baro`'s pressure: altitude (m MSL) from pressure (hPa)."""
+@njit
+def pressure_altitude_(p_hpa):
+    """The inverse of :func:`baro_`'s pressure: altitude (m MSL) from pressure (hPa)."""
     return T0_K / LAPSE_K_M * (1.0 - (p_hpa / P0_HPA) ** (1.0 / BARO_EXP))
 
 
-def imu_sample(state, accel_frd, model: SensorModel, n, dt: float = 0.001) -> Imu:
-    """One HIL_SENSOR frame. ``n``: N_IMU_DRAWS standard normal draws; ``dt`` the plant step
-    (for the frame rate when the model gives none)."""
-    sa, sg = model.accel_sigma(dt), model.gyro_sigma(dt)
-    ba, bg = model.accel_bias_m_s2, model.gyro_bias_rad_s
-    acc = tuple(accel_frd[i] + ba[i] + sa * n[i] for i in range(3))
-    rates = (state[9], -state[10], -state[11])   # Euler-angle rates as body rates (the model's)
-    gyro = tuple(rates[i] + bg[i] + sg * n[3 + i] for i in range(3))
-    q = euler_to_quaternion(state[3], -state[4], -state[5])
-    mb = _quat_rot_t(q, model.mag_field_ned_gauss)
-    mag = tuple(mb[i] + model.mag_noise_gauss * n[6 + i] for i in range(3))
-    alt = HOME_ALT_M + state[2]
-    p, temp = baro(alt)
-    p += model.baro_noise_hpa * n[9]
-    return Imu(acc, gyro, mag, p, pressure_altitude(p), temp)
+@njit
+def imu_sample_into(x, accel_frd, c, n, out):
+    """One HIL_SENSOR frame into ``out`` (S_* indices) from the state ``x``, the specific force
+    ``accel_frd``, :class:`SensorConst` ``c`` and N_IMU_DRAWS standard normal draws ``n``."""
+    for i in range(3):
+        out[S_ACC + i] = accel_frd[i] + c.accel_bias[i] + c.accel_sigma * n[i]
+    # Euler-angle rates as body rates (the plant's model), FLU -> FRD
+    out[S_GYRO] = x[9] + c.gyro_bias[0] + c.gyro_sigma * n[3]
+    out[S_GYRO + 1] = -x[10] + c.gyro_bias[1] + c.gyro_sigma * n[4]
+    out[S_GYRO + 2] = -x[11] + c.gyro_bias[2] + c.gyro_sigma * n[5]
+    # the NED field in body FRD: R(q)ᵀ m, q body -> NED
+    w, qx, qy, qz = euler_to_quaternion_(x[3], -x[4], -x[5])
+    m = c.mag_field_ned
+    r00, r01, r02 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - w * qz), 2 * (qx * qz + w * qy)
+    r10, r11, r12 = 2 * (qx * qy + w * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - w * qx)
+    r20, r21, r22 = 2 * (qx * qz - w * qy), 2 * (qy * qz + w * qx), 1 - 2 * (qx * qx + qy * qy)
+    out[S_MAG] = r00 * m[0] + r10 * m[1] + r20 * m[2] + c.mag_sigma * n[6]
+    out[S_MAG + 1] = r01 * m[0] + r11 * m[1] + r21 * m[2] + c.mag_sigma * n[7]
+    out[S_MAG + 2] = r02 * m[0] + r12 * m[1] + r22 * m[2] + c.mag_sigma * n[8]
+    p, temp = baro_(HOME_ALT_M + x[2])
+    p += c.baro_sigma_hpa * n[9]
+    out[S_ABS_PRESSURE] = p
+    out[S_PRESSURE_ALT] = pressure_altitude_(p)
+    out[S_TEMPERATURE] = temp
 
 
-def _int(v: float, lo: int, hi: int) -> int:
-    """A MAVLink integer field: rounded and clamped to its range (a vehicle that fell out of the
-    sky at 400 m/s still gets a frame, never an exception); NaN -> 0."""
+@njit
+def mavlink_int(v, lo, hi):
+    """A MAVLink integer field: rounded (half to even, as Python) and clamped to its range (a
+    vehicle that fell out of the sky at 400 m/s still gets a frame, never an exception);
+    NaN -> 0."""
     if v != v:
         return 0
-    return lo if v <= lo else hi if v >= hi else int(round(v))
+    if v <= lo:
+        return lo
+    if v >= hi:
+        return hi
+    return int(round(v))
 
 
 I16, I32 = (-32768, 32767), (-2**31, 2**31 - 1)
 
 
+@njit
+def gps_fix_into(x, c, n, out):
+    """One HIL_GPS fix into the int64 ``out`` (G_* indices). ``n``: N_GPS_DRAWS standard normal
+    draws."""
+    sp, sv = c.gps_pos_sigma_m, c.gps_vel_sigma_m_s
+    north, east, up = x[0] + sp * n[0], -x[1] + sp * n[1], x[2] + sp * n[2]
+    vn, ve, vd = x[6] + sv * n[3], -x[7] + sv * n[4], -x[8] + sv * n[5]
+    speed = math.hypot(vn, ve)
+    out[G_LAT] = mavlink_int((HOME_LAT_DEG + north * _DEG_PER_M_NORTH) * 1e7, -2**31, 2**31 - 1)
+    out[G_LON] = mavlink_int((HOME_LON_DEG + east * _DEG_PER_M_EAST) * 1e7, -2**31, 2**31 - 1)
+    out[G_ALT] = mavlink_int((HOME_ALT_M + up) * 1000, -2**31, 2**31 - 1)
+    out[G_VN] = mavlink_int(vn * 100, -32768, 32767)
+    out[G_VE] = mavlink_int(ve * 100, -32768, 32767)
+    out[G_VD] = mavlink_int(vd * 100, -32768, 32767)
+    out[G_VEL] = mavlink_int(speed * 100, 0, 65534)
+    out[G_COG] = mavlink_int(math.degrees(math.atan2(ve, vn)) % 360 * 100, 0, 35999) \
+        if speed > 0.05 else 65535
+
+
+# -- the Python shells (named tuples in, named tuples out) -------------------------------------
+
+def _f64(v, n: int) -> np.ndarray:
+    a = np.ascontiguousarray(v, dtype=np.float64)
+    if a.shape != (n,):
+        raise ValueError(f"need {n} numbers, got shape {a.shape}")
+    return a
+
+
+def _example_const() -> SensorConst:
+    return SensorConst.of(SensorModel(), 0.001)
+
+
+def specific_force_frd(state, thrust_n: float, mass_kg: float, drag_k123) -> tuple:
+    """What an accelerometer measures (m/s², body FRD); see :func:`specific_force_frd_into`."""
+    out = np.empty(3)
+    k1, k2, k3 = (float(k) for k in drag_k123)
+    specific_force_frd_into(_f64(state, 12), float(thrust_n), float(mass_kg), k1, k2, k3, out)
+    return tuple(out.tolist())
+
+
+def baro(alt_msl_m: float) -> tuple[float, float]:
+    """ISA pressure (hPa) and temperature (°C) at ``alt_msl_m``."""
+    return baro_(float(alt_msl_m))
+
+
+def pressure_altitude(p_hpa: float) -> float:
+    """The inverse of :func:`baro`'s pressure: altitude (m MSL) from pressure (hPa)."""
+    return pressure_altitude_(float(p_hpa))
+
+
+def imu_of(out) -> Imu:
+    v = out.tolist()
+    return Imu(tuple(v[S_ACC:S_ACC + 3]), tuple(v[S_GYRO:S_GYRO + 3]),
+               tuple(v[S_MAG:S_MAG + 3]), v[S_ABS_PRESSURE], v[S_PRESSURE_ALT],
+               v[S_TEMPERATURE])
+
+
+def gps_of(out) -> Gps:
+    return Gps(*(int(v) for v in out.tolist()))
+
+
+def imu_sample(state, accel_frd, model: SensorModel, n, dt: float = 0.001) -> Imu:
+    """One HIL_SENSOR frame. ``n``: N_IMU_DRAWS standard normal draws; ``dt`` the plant step
+    (for the frame rate when the model gives none)."""
+    out = np.empty(N_IMU_OUT)
+    imu_sample_into(_f64(state, 12), _f64(accel_frd, 3), SensorConst.of(model, dt),
+                    _f64(n, N_IMU_DRAWS), out)
+    return imu_of(out)
+
+
 def gps_fix(state, model: SensorModel, n) -> Gps:
     """One HIL_GPS fix. ``n``: N_GPS_DRAWS standard normal draws."""
-    sp, sv = model.gps_pos_noise_m, model.gps_vel_noise_m_s
-    north, east, up = state[0] + sp * n[0], -state[1] + sp * n[1], state[2] + sp * n[2]
-    vn, ve, vd = state[6] + sv * n[3], -state[7] + sv * n[4], -state[8] + sv * n[5]
-    speed = math.hypot(vn, ve)
-    cog = _int(math.degrees(math.atan2(ve, vn)) % 360 * 100, 0, 35999) \
-        if speed > 0.05 else 65535
-    return Gps(_int((HOME_LAT_DEG + north * _DEG_PER_M_NORTH) * 1e7, *I32),
-               _int((HOME_LON_DEG + east * _DEG_PER_M_EAST) * 1e7, *I32),
-               _int((HOME_ALT_M + up) * 1000, *I32), _int(vn * 100, *I16),
-               _int(ve * 100, *I16), _int(vd * 100, *I16), _int(speed * 100, 0, 65534), cog)
+    out = np.empty(N_GPS_OUT, dtype=np.int64)
+    gps_fix_into(_f64(state, 12), SensorConst.of(model, 0.001), _f64(n, N_GPS_DRAWS), out)
+    return gps_of(out)
+
+
+class SensorFrames:
+    """The simulator's per-frame sensor path for one flight: :class:`SensorConst` fixed, the
+    arrays preallocated, the compiled entry points found once (no per-call type dispatch)."""
+
+    def __init__(self, model: SensorModel, dt: float):
+        self.const = SensorConst.of(model, dt)
+        self.accel = np.zeros(3)
+        self.imu = np.zeros(N_IMU_OUT)
+        self.gps = np.zeros(N_GPS_OUT, dtype=np.int64)
+        x, n_imu, n_gps = np.zeros(12), np.zeros(N_IMU_DRAWS), np.zeros(N_GPS_DRAWS)
+        self._sf = entry(specific_force_frd_into, x, 0.0, 1.0, 0.0, 0.0, 0.0, self.accel,
+                         key=SensorFrames)
+        self._imu = entry(imu_sample_into, x, self.accel, self.const, n_imu, self.imu,
+                          key=SensorFrames)
+        self._gps = entry(gps_fix_into, x, self.const, n_gps, self.gps, key=SensorFrames)
+
+    def imu_frame(self, x, thrust_n: float, mass_kg: float, drag_k123, n) -> Imu:
+        """Specific force and HIL_SENSOR values for the state ``x`` (float64 (12,)) and the
+        draws ``n`` (float64 (N_IMU_DRAWS,))."""
+        self._sf(x, float(thrust_n), float(mass_kg), float(drag_k123[0]),
+                 float(drag_k123[1]), float(drag_k123[2]), self.accel)
+        self._imu(x, self.accel, self.const, n, self.imu)
+        return imu_of(self.imu)
+
+    def gps_frame(self, x, n) -> Gps:
+        self._gps(x, self.const, n, self.gps)
+        return gps_of(self.gps)
 
 
 def sensor_model(vehicle) -> SensorModel:

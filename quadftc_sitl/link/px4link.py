@@ -53,6 +53,7 @@ class Px4SimLink:
         self.model = sn.sensor_model(plant.vehicle)
         self.rng = np.random.default_rng(self.model.seed)
         self.dt = dt
+        self.sensors = sn.SensorFrames(self.model, dt)
         self.every = max(1, int(round(1.0 / (self.model.rate_hz(dt) * dt))))
         self.gps_every_us = int(round(1e6 / self.model.gps_rate_hz))
         self.next_gps_us = 0
@@ -78,22 +79,20 @@ class Px4SimLink:
     def frame_due(self, step_index: int) -> bool:
         return step_index % self.every == 0
 
-    def _accel(self):
-        p = self.plant
-        thrust = p.mixer.forward(p.applied_u)[0]
-        return sn.specific_force_frd(p.state, thrust, p.params.mass_kg, p.params.drag[:3])
-
     def send_state(self, plant):
         """HIL_SENSOR (+ HIL_GPS, HIL_STATE_QUATERNION when due) for the current step."""
         t_us = plant.time_usec
         n = self.rng.standard_normal(sn.N_IMU_DRAWS)
-        imu = sn.imu_sample(plant.state, self._accel(), self.model, n, self.dt)
+        thrust = plant.mixer.forward(plant.applied_u)[0]
+        imu = self.sensors.imu_frame(plant.arrays.x, thrust, plant.params.mass_kg,
+                                     plant.params.drag, n)
         out = [M.MAVLink_hil_sensor_message(
             t_us, *imu.acc, *imu.gyro, *imu.mag, imu.abs_pressure_hpa, 0.0, imu.pressure_alt_m,
             imu.temperature_c, sn.ALL_BITS, 0)]
         if t_us >= self.next_gps_us:
             self.next_gps_us = t_us + self.gps_every_us
-            g = sn.gps_fix(plant.state, self.model, self.rng.standard_normal(sn.N_GPS_DRAWS))
+            g = self.sensors.gps_frame(plant.arrays.x,
+                                       self.rng.standard_normal(sn.N_GPS_DRAWS))
             out.append(M.MAVLink_hil_gps_message(
                 t_us, 3, g.lat, g.lon, g.alt, 30, 40, g.vel, g.vn, g.ve, g.vd, g.cog, 10, 0, 0))
         if self.gt_interval_us >= 0 and t_us >= self.next_gt_us:
