@@ -24,11 +24,20 @@ What the law sees (``--state``):
 
 A frame with a non-finite or missing value is not answered with a NaN: the law is not
 stepped and the last command goes out again (counted).
+
+Recorded (``--record-fd``, as ``quadftc run --px4`` starts it): the same per-step row to
+``/controller/internals`` as the UDP controller's (``controller_node.row_schema``), with
+``attitude`` and ``error`` the *true* attitude (HIL_STATE_QUATERNION, asked for every frame when
+recording) and its error against the reference, so a report measures the vehicle, not the
+filter; what the law flew on is the row's extra field ``estimate`` (equal to ``attitude`` with
+``--state truth``).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import struct
 import sys
 import time
 
@@ -36,10 +45,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..controllers import estimator as est
 from ..sim import build_controller
-from ..core.wire import Observation, encode_motors, quaternion_to_euler
+from ..core.wire import Observation, decode_motors, encode_motors, quaternion_to_euler
 from ..scenario import load_scenario, resolve_scenario
+from ..recording.jsonrow import internals_row
+from .controller_node import row_schema
 from .node import NodeBase
-from .transport import Endpoint, Tap, parse_url
+from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, Tap, parse_url,
+                        tap_from_fd)
 
 M = mavlink
 SYSID, COMPID = 1, 1                    # PX4's defaults (MAV_SYS_ID, MAV_COMP_ID)
@@ -51,7 +63,7 @@ ACCEL_GYRO = 0b111111
 class Px4Autopilot(NodeBase):
     def __init__(self, scenario, law: str, preset: str, url: str, state: str = "estimate",
                  alt_source: str = "baro", rate_hz: float | None = None, tau_s: float = 5.0,
-                 quiet: bool = False):
+                 quiet: bool = False, tap: Tap | None = None, record_internals: bool = True):
         kind, self.host, self.port = parse_url(url)
         if kind != "tcp":
             raise ValueError(f"--px4 wants tcp:HOST:PORT (the autopilot connects), got {url!r}")
@@ -75,11 +87,19 @@ class Px4Autopilot(NodeBase):
         self.z0 = scenario.reference.altitude_m
         self.state_source, self.alt_source, self.tau_s = state, alt_source, tau_s
         self.quiet = quiet
-        self.tap = Tap(None)
+        self.tap = tap if tap is not None else Tap(None)
+        # a row per answered frame when recording (the truth asked every frame for it)
+        self.recording = self.tap.sock is not None and record_internals
+        self.schema = row_schema(self.fc.law) + [("estimate", 3)]
+        self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
+        self.row_json = internals_row(self.schema)
+        if self.tap.sock is not None:
+            self.tap.record(K_ROWSCHEMA, 0, json.dumps({"law": law, "preset": preset,
+                                                        "fields": self.schema}).encode())
         self.ep: Endpoint | None = None
         self.stop = False
         self.handler_errors = 0
-        self.f = est.FilterState()
+        self.filter = est.Filter()
         self.alt0: float | None = None
         self.truth_alt0: float | None = None
         self.altitude = self.z0
@@ -109,7 +129,7 @@ class Px4Autopilot(NodeBase):
         self.heartbeat()
         # ground truth: 5000 us as PX4 asks (it only logs it); every frame when the law flies
         # on it
-        interval = self.dt_us if self.state_source == "truth" else 5000
+        interval = self.dt_us if self.state_source == "truth" or self.recording else 5000
         self.ep.send(M.MAVLink_command_long_message(
             0, 0, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
             interval, 0, 0, 0, 0, 0), 0)
@@ -157,14 +177,13 @@ class Px4Autopilot(NodeBase):
         vals = (*gyro, *acc, *(mag or ()))
         if not all(math.isfinite(x) for x in vals):
             raise ValueError("non-finite sensor values")
-        self.f = est.update(self.f, gyro, acc, mag, self.a_ned, self.dt, self.tau_s,
-                            self.declination)
+        f = self.filter.update(gyro, acc, mag, self.a_ned, self.dt, self.tau_s,
+                               self.declination)
         if self.alt_source == "baro" and m.fields_updated & (1 << 11) and \
                 math.isfinite(m.pressure_alt):
             if self.alt0 is None:
                 self.alt0 = m.pressure_alt
             self.altitude = self.z0 + m.pressure_alt - self.alt0
-        f = self.f
         return Observation(t, (f.roll, -f.pitch, -f.yaw), (gyro[0], -gyro[1], -gyro[2]),
                            self.altitude, self.climb)
 
@@ -190,8 +209,35 @@ class Px4Autopilot(NodeBase):
             self.held += 1
             if self.held <= 3:
                 self.log(f"frame at t={m.time_usec * 1e-6:.3f}s: {e}; last command held")
+            obs = None
         self.ep.send(M.MAVLink_hil_actuator_controls_message(m.time_usec, self.last_controls,
                                                              MODE, FLAGS), m.time_usec * 1000)
+        if self.recording and obs is not None:
+            v = self.vehicle
+            self.record_row(m.time_usec, obs, decode_motors(self.last_controls, v.u_min,
+                                                            v.u_max, speed=self.speed_map))
+
+    def record_row(self, time_usec: int, obs: Observation, u) -> None:
+        """The step's row (after the answer went out): the true attitude from this frame's
+        HIL_STATE_QUATERNION (sent before the sensor frame), the estimate beside it."""
+        h = self.truth
+        if h is None or h.time_usec != time_usec:
+            return   # no truth for this frame (a foreign simulator): no row
+        r, p, y = quaternion_to_euler(h.attitude_quaternion)
+        att = (r, -p, -y)
+        st = self.fc.last
+        ref = st.reference
+        err = [att[i] - ref[i] for i in range(3)]
+        vals = [obs.t_s, *att, *ref, *err, *st.torques, st.thrust, *u]
+        for vv in self.fc.law.internals().values():
+            vals.extend(vv)
+        vals.extend(obs.attitude)
+        js = self.row_json.encode(tuple(vals))
+        ns = time_usec * 1000
+        if js is not None:
+            self.tap.record(K_ROWJSON, ns, js)
+        else:
+            self.tap.record(K_ROW, ns, self.row.pack(*vals))
 
     def handle(self, m) -> None:
         t = m.get_type()
@@ -224,11 +270,20 @@ class Px4Autopilot(NodeBase):
                         self.handle(m)
                     except Exception as e:   # never crash on input
                         self._handler_error(e)
+                self.tap.maybe_flush(time.monotonic())
         finally:
             self.log(f"stopped: {self.frames} frames, {self.steps} law steps, {self.held} held")
+            self.tap.close(self.stats())
             if self.ep is not None:
                 self.ep.close()
         return 0
+
+    def stats(self) -> dict:
+        return {"process": "controller", "law": self.law_name, "mode": "px4",
+                "state": self.state_source, "frames": self.frames, "steps": self.steps,
+                "held": self.held, "connections": self.connections,
+                "handler_errors": self.handler_errors, "counts": self.tap.counts_by_name(),
+                "gains": dict(self.fc.law.gains)}
 
 
 def main(args) -> int:
@@ -237,11 +292,16 @@ def main(args) -> int:
                                          and 1.0 <= args.rate_hz <= 10000.0):
         print("quadftc controller: --rate-hz must be in [1, 10000]", file=sys.stderr)
         return 2
+    tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     try:
         node = Px4Autopilot(scenario, args.law, args.preset, args.px4, args.state,
-                            args.alt_source, args.rate_hz, quiet=args.quiet)
+                            args.alt_source, args.rate_hz, quiet=args.quiet, tap=tap,
+                            record_internals=args.record_internals)
     except ValueError as e:
         print(f"quadftc controller: {e}", file=sys.stderr)
         return 2
+    tap.record(K_HELLO, 0, json.dumps({"process": "controller",
+                                       "urls": {"sim": args.px4}}).encode())
+    tap.flush()
     print(f"READY px4={args.px4}", flush=True)
     return node.run()

@@ -177,7 +177,14 @@ class Flight:
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
                  steps: int | None = None, quiet: bool = False, progress: bool = True,
-                 spin_us: float = 200.0, record: str = "vehicle"):
+                 spin_us: float = 200.0, record: str = "vehicle", px4: str | None = None):
+        # px4 "estimate" / "truth": the pair speaks PX4's simulator protocol over TCP (the
+        # vehicle listens on a free port, the autopilot flies on its filter or the truth)
+        if px4 not in (None, "estimate", "truth"):
+            raise ValueError(f"px4 must be None, 'estimate' or 'truth', got {px4!r}")
+        if px4 is not None and realtime:
+            raise ValueError("--px4 flies in lockstep only (no --realtime)")
+        self.px4 = px4
         self.scenario_path, self.scenario, self.law, self.preset = scenario_path, scenario, \
             law, preset
         self.out, self.realtime, self.speed, self.gcs = out, realtime, speed, gcs
@@ -256,19 +263,22 @@ class Flight:
             from ..recording.topics import FAULTS_SCHEMA, FAULTS_TOPIC
             rec.declare_json(FAULTS_TOPIC, FAULTS_SCHEMA)
             mode = ["--realtime", "--speed", repr(self.speed)] if self.realtime else []
+            sim = ["--px4", "tcpin:127.0.0.1:0"] if self.px4 else ["--sim", "udpin:127.0.0.1:0"]
             self._spawn("vehicle", ["vehicle", "--scenario", str(self.scenario_path),
-                                    "--sim", "udpin:127.0.0.1:0", "--gcs", self.gcs,
+                                    *sim, "--gcs", self.gcs,
                                     "--cmd", "udpin:127.0.0.1:0", "--start-paused", *mode,
                                     *self.spin, *self.record_flags["vehicle"]])
             urls = self._wait_hello("vehicle")["urls"]
+            sim = ["--px4", urls["sim"].replace("tcpin:", "tcp:"), "--state", self.px4] \
+                if self.px4 else ["--sim", urls["sim"].replace("udpin:", "udpout:")]
             self._spawn("controller", ["controller", "--law", self.law, "--preset", self.preset,
-                                       "--scenario", str(self.scenario_path), "--sim",
-                                       urls["sim"].replace("udpin:", "udpout:"), *self.spin,
+                                       "--scenario", str(self.scenario_path), *sim, *self.spin,
                                        *self.record_flags["controller"]])
             self._wait_hello("controller")
             rec.add_metadata("quadftc.run", {
                 "scenario": sc.name, "scenario_path": str(self.scenario_path), "law": self.law,
                 "preset": self.preset, "mode": "realtime" if self.realtime else "lockstep",
+                "protocol": f"px4-tcp ({self.px4})" if self.px4 else "udp",
                 "speed": self.speed, "spin_us": self.spin[1], "record": self.record, "dt_s": sc.dt_s, "steps": self.steps,
                 "duration_s": self.steps * sc.dt_s, "gcs": self.gcs,
                 "vehicle_urls": json.dumps(urls), "git": git_revision(),
@@ -372,7 +382,8 @@ def flight_counts(stats: dict, all_counted: bool = False) -> dict[str, int]:
 
 def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=False, speed=1.0,
                 gcs="none", steps=None, quiet=False, progress=True, report=True,
-                spin_us=200.0, record="vehicle", link_options: LinkOptions | None = None) -> dict:
+                spin_us=200.0, record="vehicle", link_options: LinkOptions | None = None,
+                px4: str | None = None) -> dict:
     path = resolve_scenario(scenario_arg)
     sc = load_scenario(path)
     out_dir = Path(out) / sc.name
@@ -380,7 +391,7 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
     from ..recording.flightlog import load_flight
     for law in laws:
         f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress,
-                   spin_us, record)
+                   spin_us, record, px4)
         if link_options is not None:
             f.link_options = link_options
         mcap = f.fly()
@@ -426,6 +437,11 @@ def register(sub) -> None:
                         "them, and the controller's internals; full: also the controller's "
                         "side of the sim link; off: counts and metadata only (no report)")
     p.add_argument("--quiet", action="store_true", help="children's log lines off")
+    p.add_argument("--px4", nargs="?", const="estimate", default=None,
+                   choices=("estimate", "truth"),
+                   help="fly the pair over PX4's simulator protocol on TCP (vehicle --px4 on a "
+                        "free port, controller --px4 on its estimator, or 'truth'); lockstep "
+                        "only; the recorded attitude is the truth either way")
     add_run_link_args(p)
     p.set_defaults(func=main)
 
@@ -441,6 +457,10 @@ def main(args) -> int:
         print(f"quadftc run: {e}", file=sys.stderr)
         return 2
     realtime = args.realtime or args.speed is not None
+    if args.px4 and realtime:
+        print("quadftc run: --px4 flies in lockstep only (no --realtime/--speed)",
+              file=sys.stderr)
+        return 2
     speed = 1.0 if args.speed is None else args.speed
     if not 0.01 <= speed <= 1000:
         print("quadftc run: --speed must be in [0.01, 1000]", file=sys.stderr)
@@ -457,7 +477,7 @@ def main(args) -> int:
     try:
         run_flights(args.scenario, laws, args.preset, args.out, realtime, speed, args.gcs,
                     args.steps, args.quiet, True, not args.no_report, args.spin_us,
-                    args.record)
+                    args.record, px4=args.px4)
     except DriverError as e:
         print(f"quadftc run: error: {e}", file=sys.stderr)
         return 1
