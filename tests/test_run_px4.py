@@ -71,3 +71,32 @@ def test_mcap_holds_every_tcp_frame(px4_flights, state):
 def test_refuses_realtime(tmp_path):
     from quadftc_sitl.cli import main
     assert main(["run", "--px4", "--realtime", "--steps", "10", "--out", str(tmp_path)]) == 2
+
+
+def test_autopilot_exits_with_its_parent():
+    """An autopilot whose parent died (a killed 'quadftc run') does not retry its connection
+    forever: it exits, as the UDP controller does."""
+    import os
+    import subprocess
+    import sys
+    import time
+    import socket
+    with socket.socket() as s:   # a TCP port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    spawn = ("import subprocess, sys; p = subprocess.Popen([sys.executable, '-m', "
+             "'quadftc_sitl.cli', 'controller', '--law', 'smc', '--px4', "
+             f"'tcp:127.0.0.1:{port}', '--quiet'], stdout=subprocess.DEVNULL, "
+             "stderr=subprocess.DEVNULL); "
+             "print(p.pid, flush=True); import time; time.sleep(1.5)")
+    r = subprocess.run([sys.executable, "-c", spawn], capture_output=True, text=True, timeout=60)
+    pid = int(r.stdout.split()[0])
+    end = time.monotonic() + 20
+    while time.monotonic() < end:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(pid, 9)
+    raise AssertionError("the autopilot outlived its parent by 20 s")

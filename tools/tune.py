@@ -67,6 +67,11 @@ SCENARIO = REPO / "scenarios" / "nominal.toml"
 PEAK_DEV = 250.0
 TV_CAP = 30.0
 TV_FROM_S = 2.0
+# --limits-from-s: the motor constraints (no motor at a limit, peak deviation) judged from this
+# time on; 0 (default) = the whole flight, the protocol the paper vehicle's presets come from;
+# 2 = after the reaching phase, the instant the chattering measure starts (the other airframes:
+# docs/gains.md, "Other airframes")
+LIMITS_FROM_S = 0.0
 MAX_ERR = 0.5
 TOL = 0.10
 
@@ -127,7 +132,7 @@ def nominal(vehicle_file: str | None):
 
 def evaluate(args) -> dict:
     """Fly one grid point; return cost and constraint numbers."""
-    law, gains, seconds, vehicle_file = args
+    law, gains, seconds, vehicle_file, limits_from_s = args
     sc = nominal(vehicle_file)
     steps = int(round(seconds / sc.dt_s))
     t0 = time.perf_counter()
@@ -141,8 +146,9 @@ def evaluate(args) -> dict:
     peak_dev, tv_cap = PEAK_DEV * hover / HOVER_PAPER, TV_CAP * hover / HOVER_PAPER
     J = float(np.mean(np.sqrt(np.mean(e ** 2, axis=0))))
     tol = 1e-6 * (v.u_max - v.u_min)
-    sat = bool(np.any((u <= v.u_min + tol) | (u >= v.u_max - tol)))
-    peak = float(np.max(np.abs(u - hover)))
+    lm = t >= limits_from_s - 1e-9
+    sat = bool(np.any((u[lm] <= v.u_min + tol) | (u[lm] >= v.u_max - tol)))
+    peak = float(np.max(np.abs(u[lm] - hover)))
     m = t >= TV_FROM_S
     tv = float(np.sum(np.abs(np.diff(u[m], axis=0))) / (t[m][-1] - t[m][0]))
     emax = float(np.max(np.abs(e)))
@@ -207,7 +213,7 @@ def presets_text(picks: dict[str, dict], seconds: float, stamp: str) -> str:
 
 
 def section_text(name: str, picks: dict[str, dict], seconds: float, stamp: str,
-                 vehicle_file: str) -> str:
+                 vehicle_file: str, limits_from_s: float = 0.0) -> str:
     """presets.toml with the ``[name.*]`` section (another airframe's) replaced or added."""
     old = PRESETS_FILE.read_text(encoding="utf-8")
     marker = f"# ---- {name}:"
@@ -222,10 +228,12 @@ def section_text(name: str, picks: dict[str, dict], seconds: float, stamp: str,
     body = body.replace(f"|u - hover| <= {PEAK_DEV:g}, TV after {TV_FROM_S:g} s <= {TV_CAP:g} /s",
                         f"|u - hover| <= {PEAK_DEV * hover / HOVER_PAPER:.4g}, TV after "
                         f"{TV_FROM_S:g} s <= {TV_CAP * hover / HOVER_PAPER:.4g} /s")
+    lim = f" --limits-from-s {limits_from_s:g}" if limits_from_s else ""
     head = (f"{marker} written by tools/tune.py on {stamp} (python tools/tune.py --seconds "
-            f"{seconds:g} --vehicle {vehicle_file} --preset {name} --write). The same protocol "
-            "as [tuned.*] with this vehicle; motor constraints as fractions of its hover "
-            "command.")
+            f"{seconds:g} --vehicle {vehicle_file} --preset {name}{lim} --write). The same "
+            "protocol as [tuned.*] with this vehicle; motor constraints as fractions of its "
+            "hover command" + (f", judged from t = {limits_from_s:g} s (after the reaching "
+                               "phase)." if limits_from_s else "."))
     return old.rstrip() + "\n\n" + head + "\n" + body
 
 
@@ -240,7 +248,13 @@ def main(argv=None) -> int:
                     "nominal scenario's, the paper's)")
     ap.add_argument("--preset", default="tuned", help="the preset to write (with --vehicle: a "
                     "name of its own, e.g. tuned_sih)")
+    ap.add_argument("--limits-from-s", type=float, default=LIMITS_FROM_S,
+                    help="judge the motor constraints (at a limit, peak deviation) from this "
+                         "time on (default 0: the whole flight; 2: after the reaching phase)")
     a = ap.parse_args(argv)
+    if not 0.0 <= a.limits_from_s < a.seconds:
+        print("tune.py: --limits-from-s must be in [0, --seconds)", file=sys.stderr)
+        return 2
     if a.vehicle and a.preset in ("tuned", "paper"):
         print("tune.py: --vehicle needs a --preset name of its own", file=sys.stderr)
         return 2
@@ -257,7 +271,8 @@ def main(argv=None) -> int:
         for law in laws:
             t0 = time.perf_counter()
             pts = points(law)
-            res = list(ex.map(evaluate, [(law, g, a.seconds, a.vehicle) for g in pts]))
+            res = list(ex.map(evaluate, [(law, g, a.seconds, a.vehicle, a.limits_from_s)
+                                         for g in pts]))
             p = choose(law, res)
             every[law] = res
             picks[law] = p
@@ -284,7 +299,8 @@ def main(argv=None) -> int:
     if a.dump:
         Path(a.dump).write_text(json.dumps(every, indent=1), encoding="utf-8")
     stamp = _dt.date.today().isoformat()
-    text = (section_text(a.preset, picks, a.seconds, stamp, a.vehicle) if a.vehicle
+    text = (section_text(a.preset, picks, a.seconds, stamp, a.vehicle, a.limits_from_s)
+            if a.vehicle
             else presets_text(picks, a.seconds, stamp))
     print(f"total {time.perf_counter() - t_all:.0f} s")
     if a.write:

@@ -386,7 +386,10 @@ def register(sub) -> None:
                        description="One attitude law behind the sim link to 'quadftc vehicle'.")
     p.add_argument("--law", required=True,
                    help="a registered law (controllers.LAWS, entry points) or package.module:Class")
-    p.add_argument("--preset", default="tuned", choices=("tuned", "paper"))
+    from ..controllers import presets
+    p.add_argument("--preset", default="tuned", choices=tuple(presets()),
+                   help="gain preset (controllers/presets.toml): tuned (default, the paper's "
+                        "vehicle), paper, or an airframe's own (tuned_sih, tuned_iris)")
     p.add_argument("--scenario", default=None, help="scenario (reference, dt, vehicle file)")
     p.add_argument("--sim", default="udpout:127.0.0.1:4560",
                    help="link to the vehicle (default udpout:127.0.0.1:4560)")

@@ -50,8 +50,8 @@ from ..scenario import load_scenario, resolve_scenario
 from ..recording.jsonrow import internals_row
 from .controller_node import row_schema
 from .node import NodeBase
-from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, Tap, parse_url,
-                        tap_from_fd)
+from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, ParentWatch, Tap,
+                        parse_url, tap_from_fd)
 
 M = mavlink
 SYSID, COMPID = 1, 1                    # PX4's defaults (MAV_SYS_ID, MAV_COMP_ID)
@@ -98,6 +98,7 @@ class Px4Autopilot(NodeBase):
                                                         "fields": self.schema}).encode())
         self.ep: Endpoint | None = None
         self.stop = False
+        self.watch = ParentWatch()   # exit with the parent (quadftc run), as the UDP controller
         self.handler_errors = 0
         self.filter = est.Filter()
         self.alt0: float | None = None
@@ -252,7 +253,7 @@ class Px4Autopilot(NodeBase):
     def run(self) -> int:
         self.install_signals()
         try:
-            while not self.stop:
+            while not self.stop and not self.watch.parent_gone():
                 if self.ep is None or self.ep.sock is None:
                     if self.ep is not None:
                         self.log("simulator gone: reconnecting")

@@ -419,7 +419,10 @@ def register(sub) -> None:
                    help="scenario file or name in scenarios/ (default scenario2)")
     p.add_argument("--law", default="all",
                    help="all (nn_anftsmc, anftsmc, asmc, smc) or a comma-separated list")
-    p.add_argument("--preset", default="tuned", choices=("tuned", "paper"))
+    from ..controllers import presets
+    p.add_argument("--preset", default="tuned", choices=tuple(presets()),
+                   help="gain preset (controllers/presets.toml): tuned (default, the paper's "
+                        "vehicle), paper, or an airframe's own (tuned_sih, tuned_iris)")
     p.add_argument("--realtime", action="store_true", help="pace by the wall clock")
     p.add_argument("--speed", type=float, default=None,
                    help="real-time factor (implies --realtime)")
