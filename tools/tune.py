@@ -35,10 +35,13 @@ Protocol (the same for every law; docs/gains.md explains the why):
   with that vehicle file; the two motor constraints are the same *fractions of the hover
   command* (250 / 500.6 and 30 / 500.6 per second: for the paper's vehicle exactly the numbers
   above), because a motor command's units are the vehicle's own (Newtons, squared rad/s, ...).
-  Written as ``[NAME.*]``, the other sections of presets.toml kept.
+  Written as ``[NAME.*]``, the other sections of presets.toml kept. ``--limits-from-s 2``
+  (used for the two airframes): the motor constraints judged after the reaching phase only;
+  default 0, the whole flight, as for the paper's vehicle (docs/gains.md says why).
 
 Usage:  python tools/tune.py [--seconds 15] [--jobs 2] [--write] [--laws smc,asmc,...]
-                             [--vehicle vehicles/px4_sih_quadx.toml --preset tuned_sih]
+                             [--vehicle vehicles/px4_sih_quadx.toml --preset tuned_sih
+                              --limits-from-s 2]
 Without --write it prints the table and the TOML it would write.
 """
 from __future__ import annotations
