@@ -155,32 +155,33 @@ def test_fast_path_declines_unusual_frames():
 
 def test_recorder_slow_and_fast_paths_same_values(tmp_path):
     """Through the recorder: NaN frames (slow path) and normal ones (fast path) land on the
-    same channel, and every JSON validates; legacy recorder gives the same values."""
+    same channel, and every JSON validates; pymavlink's own decode gives the same values."""
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     frames = []
     for i in range(50):
         yaw = float("nan") if i % 5 == 0 else -0.0 if i % 7 == 0 else 0.01 * i
         frames.append(_pack(mavlink.MAVLink_attitude_message(i, 0.1, 0.2, yaw, 0.0, 0.0, 0.0), mav, i % 3 == 0))
-    docs = {}
-    for legacy in (False, True):
-        path = tmp_path / f"r{legacy}.mcap"
-        with FlightRecorder(path, legacy=legacy) as rec:
-            for i, f in enumerate(frames):
-                rec.frame("sim", "rx", f, i * 1000)
-        assert check(path).channel_counts == {"/sim/rx/raw": 50, "/sim/rx/ATTITUDE": 50}
-        assert [r for *_, r in iter_frames(path)] == frames
-        with open(path, "rb") as fh:
-            out = []
-            for schema, ch, m in make_reader(fh).iter_messages(topics=["/sim/rx/ATTITUDE"]):
-                d = json.loads(m.data)
-                jsonschema.validate(d, json.loads(schema.data))
-                out.append(d)
-        docs[legacy] = out
-    for new, old in zip(docs[False], docs[True]):
-        assert set(new) == set(old)
+    path = tmp_path / "r.mcap"
+    with FlightRecorder(path) as rec:
+        for i, f in enumerate(frames):
+            rec.frame("sim", "rx", f, i * 1000)
+    assert check(path).channel_counts == {"/sim/rx/raw": 50, "/sim/rx/ATTITUDE": 50}
+    assert [r for *_, r in iter_frames(path)] == frames
+    with open(path, "rb") as fh:
+        out = []
+        for schema, ch, m in make_reader(fh).iter_messages(topics=["/sim/rx/ATTITUDE"]):
+            d = json.loads(m.data)
+            jsonschema.validate(d, json.loads(schema.data))
+            out.append(d)
+    parser = mavlink.MAVLink(None)
+    for new, raw in zip(out, frames):
+        old = parser.parse_buffer(raw)[0].to_dict()
         for k in new:
+            if new[k] is None or old[k] != old[k]:
+                assert new[k] is None and old[k] != old[k], k   # NaN written as left out/null
+                continue
             assert struct.pack("<f", new[k]) == struct.pack("<f", old[k]), k  # same float32
-    neg = docs[False][7]["yaw"]
+    neg = out[7]["yaw"]
     assert neg == 0 and str(neg) == "-0.0"  # sign of zero kept
 
 
@@ -224,4 +225,4 @@ def test_bench_runs():
     r = frame_cost_us(400, repeat=1, compression="lz4")
     assert r["frames"] == 400 and r["mean_us"] > 0 and r["bytes_per_frame"] > 20 and r["compression"] == "lz4"
     c = compare(400, repeat=1)
-    assert c["before"]["legacy"] and not c["after"]["legacy"] and c["speedup"] > 0
+    assert c["before"]["mean_us"] > 0 and c["after"]["mean_us"] > 0 and c["speedup"] > 0

@@ -38,6 +38,9 @@ ALL_LAWS = ("nn_anftsmc", "anftsmc", "asmc", "smc")
 #   full     also the controller's side of the sim link (both ends of every sim frame)
 #   off      no frames and no internals (the speed of the bare loop); metadata and stats only
 RECORD_LEVELS = ("vehicle", "full", "off")
+# set by the first SIGINT/SIGTERM (install_interrupt_handlers): the driver stops at its next
+# wait, the children (which had the signal too, or get SIGTERM) stop, the file is finished
+INTERRUPTED = threading.Event()
 INTERNALS_TOPIC = "/controller/internals"
 
 
@@ -178,7 +181,7 @@ class Flight:
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
                  steps: int | None = None, quiet: bool = False, progress: bool = True,
-                 spin_us: float = 200.0, record: str = "vehicle"):
+                 spin_us: float = 200.0, record: str = "vehicle", live=None):
         self.scenario_path, self.scenario, self.law, self.preset = scenario_path, scenario, \
             law, preset
         self.out, self.realtime, self.speed, self.gcs = out, realtime, speed, gcs
@@ -193,6 +196,7 @@ class Flight:
             "vehicle": ["--no-record-frames"] if off else [],
             "controller": ([] if record == "full" else ["--no-record-frames"])
             + (["--no-record-internals"] if off else [])}
+        self.live = live   # a recording.live.LiveServer, or None
         self.procs: dict[str, subprocess.Popen] = {}
         self.collectors: list[Collector] = []
         self.result: dict = {}
@@ -248,7 +252,11 @@ class Flight:
         sc = self.scenario
         self.out.mkdir(parents=True, exist_ok=True)
         path = self.out / f"{self.law}.mcap"
-        rec = FlightRecorder(path, flush_interval_s=1.0)
+        from ..recording.wellknown import motors_of
+        rec = FlightRecorder(path, flush_interval_s=1.0, motors=motors_of(sc.vehicle),
+                             live=self.live)
+        if self.live is not None:
+            self.live.reset(rec.schemas)
         self.sink = RecorderSink(rec)
         driver = None
         try:
@@ -277,7 +285,7 @@ class Flight:
             driver = GroundScript(urls["cmd"].replace("udpin:", "udpout:"),
                                   SinkTap(self.sink, frames=self.record != "off"),
                                   sim_ns=lambda: self.sink.sim_ns)
-            driver.abort = lambda: not self._children_alive()
+            driver.abort = lambda: INTERRUPTED.is_set() or not self._children_alive()
             lo = self.link_options or LinkOptions()
             key = lo.key()   # the file's, or $QUADFTC_SIGNING_KEY (the children inherit it)
             if key is not None:
@@ -350,6 +358,8 @@ class Flight:
             self.stats = st
             with self.sink.lock:
                 if not rec.closed:
+                    if self.live is not None:
+                        st["live"] = self.live.stats()
                     rec.add_metadata("quadftc.link.stats",
                                      {k: json.dumps(v) for k, v in st.items()})
         finally:
@@ -373,7 +383,8 @@ def flight_counts(stats: dict, all_counted: bool = False) -> dict[str, int]:
 
 def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=False, speed=1.0,
                 gcs="none", steps=None, quiet=False, progress=True, report=True,
-                spin_us=200.0, record="vehicle", link_options: LinkOptions | None = None) -> dict:
+                spin_us=200.0, record="vehicle", link_options: LinkOptions | None = None,
+                live=None) -> dict:
     path = resolve_scenario(scenario_arg)
     sc = load_scenario(path)
     out_dir = Path(out) / sc.name
@@ -381,11 +392,13 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
     from ..recording.flightlog import load_flight
     for law in laws:
         f = Flight(path, sc, law, preset, out_dir, realtime, speed, gcs, steps, quiet, progress,
-                   spin_us, record)
+                   spin_us, record, live)
         if link_options is not None:
             f.link_options = link_options
         mcap = f.fly()
         st = f.stats
+        if INTERRUPTED.is_set():
+            raise KeyboardInterrupt
         v = st["vehicle"]
         results[law] = {"mcap": str(mcap), **f.result,
                         "vehicle": {k: v.get(k) for k in ("steps", "resends", "stale", "late",
@@ -427,6 +440,11 @@ def register(sub) -> None:
                         "them, and the controller's internals; full: also the controller's "
                         "side of the sim link; off: counts and metadata only (no report)")
     p.add_argument("--quiet", action="store_true", help="children's log lines off")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
+                   metavar="HOST:PORT",
+                   help="also serve the flight to Foxglove over its WebSocket protocol "
+                        "(default 127.0.0.1:8765): the recording's channels, thinned to 50 Hz "
+                        "of simulated time, and the 3D/Log channels; never slows the flight")
     add_run_link_args(p)
     p.set_defaults(func=main)
 
@@ -449,15 +467,51 @@ def main(args) -> int:
         print(f"quadftc run: {e}", file=sys.stderr)
         return 2
 
-    def _term(signum, frame):
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, _term)
+    live = None
+    if args.live is not None:
+        from ..recording.live import LiveServer
+        try:
+            live = LiveServer(args.live)
+        except Exception as e:   # a bad address, a port in use
+            print(f"quadftc run: --live: {e}", file=sys.stderr)
+            return 2
+    interrupted = install_interrupt_handlers("quadftc run")
     try:
         run_flights(args.scenario, laws, args.preset, args.out, realtime, speed, args.gcs,
                     args.steps, args.quiet, True, not args.no_report, args.spin_us,
-                    args.record)
+                    args.record, live=live)
     except DriverError as e:
+        if interrupted():
+            print("quadftc run: interrupted; the flight file is complete", file=sys.stderr)
+            return 130
         print(f"quadftc run: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("quadftc run: interrupted; the flight file is complete", file=sys.stderr)
+        return 130
+    finally:
+        if live is not None:
+            live.close()
     return 0
 
+
+def install_interrupt_handlers(prog: str):
+    """SIGINT/SIGTERM set :data:`INTERRUPTED` (nothing is raised at a random point, so the
+    recorder is never cut in the middle of a write); the flight stops at the driver's next wait
+    and its MCAP is finished.  Later signals only say so: a second Ctrl-C, or ``timeout -s INT``
+    re-sending a signal the child already had, never costs the file.  SIGQUIT (Ctrl-\\) still
+    kills at once.  Returns ``interrupted() -> bool``."""
+    INTERRUPTED.clear()
+
+    def handler(signum, frame):
+        if not INTERRUPTED.is_set():
+            INTERRUPTED.set()
+            print(f"\n{prog}: interrupted: stopping the flight and finishing its file "
+                  f"(a few seconds; Ctrl-\\ kills)", file=sys.stderr, flush=True)
+            return
+        print(f"{prog}: still finishing the flight file, please wait", file=sys.stderr,
+              flush=True)
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return INTERRUPTED.is_set

@@ -5,9 +5,10 @@
 :func:`frame_cost_us` records the traffic of a lockstep flight (HIL_STATE_QUATERNION from the
 vehicle, HIL_ACTUATOR_CONTROLS back, values changing every step as in a real flight, so the
 compression figures mean something) into a temporary MCAP and returns the mean wall time per
-``frame()`` call, per message type, plus the file size.  ``legacy=True`` measures the recorder
-as it was before the fast decode path (pymavlink's parser, ``message_to_json``, zstd, 512 KiB
-chunks) in the same run, so the two figures can be compared on a noisy shared machine.
+``frame()`` call, per message type, plus the file size.  :func:`writer_cost_us` is the
+baseline, measured in the same run: the same frames written with ``mcap.writer.Writer``
+directly (pymavlink's parser and ``json`` for the decoded copy, as the first recorder did), so
+the two figures can be compared on a noisy shared machine.
 """
 from __future__ import annotations
 
@@ -49,12 +50,57 @@ def flight_frames(n_steps: int) -> list[tuple[str, str, bytes]]:
     return out
 
 
-def frame_cost_us(n: int = 20000, *, legacy: bool = False, repeat: int = 3, **recorder_kw) -> dict:
+def writer_cost_us(n: int = 20000, repeat: int = 3) -> dict:
+    """The baseline: raw frame + pymavlink-decoded JSON per frame through ``mcap.writer.Writer``
+    (zstd, its default chunking), mean µs per frame, best of ``repeat``."""
+    import json
+    from mcap.writer import CompressionType, Writer
+    from pymavlink.dialects.v20 import common as m
+    from .schemas import message_schema_bytes, message_to_json, schema_name
+
+    frames = flight_frames(max(1, n // 2))
+    clock = time.perf_counter_ns
+    best = None
+    for _ in range(max(1, repeat)):
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "base.mcap"
+            with open(path, "wb") as fh:
+                w = Writer(fh, compression=CompressionType.ZSTD)
+                w.start(profile="", library="bench")
+                raw_ch, msg_ch = {}, {}
+                mav = m.MAVLink(None)
+                t0 = clock()
+                for i, (link, direction, raw) in enumerate(frames):
+                    key = (link, direction)
+                    if key not in raw_ch:
+                        raw_ch[key] = w.register_channel(f"/{link}/{direction}/raw", "mavlink", 0)
+                    w.add_message(raw_ch[key], i * 500_000, raw, 0)
+                    for msg in mav.parse_buffer(raw) or []:
+                        cls = type(msg)
+                        ck = (key, cls.id)
+                        if ck not in msg_ch:
+                            sid = w.register_schema(schema_name(cls), "jsonschema",
+                                                    message_schema_bytes(cls))
+                            msg_ch[ck] = w.register_channel(
+                                f"/{link}/{direction}/{cls.msgname}", "json", sid)
+                        w.add_message(msg_ch[ck], i * 500_000,
+                                      json.dumps(message_to_json(msg, True),
+                                                 separators=(",", ":")).encode(), 0)
+                t_all = clock() - t0
+                w.finish()
+            res = {"frames": len(frames), "mean_us": t_all / len(frames) / 1e3,
+                   "bytes_per_frame": os.path.getsize(path) / len(frames)}
+        if best is None or res["mean_us"] < best["mean_us"]:
+            best = res
+    return best
+
+
+def frame_cost_us(n: int = 20000, *, repeat: int = 3, **recorder_kw) -> dict:
     """Mean µs per ``frame()`` over ``n`` frames (half HIL_STATE_QUATERNION, half
     HIL_ACTUATOR_CONTROLS), best of ``repeat`` runs; the close (summary/index) is timed apart.
 
     Returns {"frames", "mean_us", "HIL_STATE_QUATERNION_us", "HIL_ACTUATOR_CONTROLS_us",
-    "close_ms", "bytes_per_frame", "legacy", ...recorder options}.
+    "close_ms", "bytes_per_frame", ...recorder options}.
     """
     from .recorder import FlightRecorder
 
@@ -64,7 +110,7 @@ def frame_cost_us(n: int = 20000, *, legacy: bool = False, repeat: int = 3, **re
     for _ in range(max(1, repeat)):
         with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "bench.mcap"
-            rec = FlightRecorder(path, legacy=legacy, **recorder_kw)
+            rec = FlightRecorder(path, **recorder_kw)
             per = {"sim/rx": 0, "sim/tx": 0}
             gc_was = gc.isenabled()
             gc.disable()
@@ -97,18 +143,18 @@ def frame_cost_us(n: int = 20000, *, legacy: bool = False, repeat: int = 3, **re
         if best is None or res["mean_us"] < best["mean_us"]:
             best = res
     assert best is not None
-    best["legacy"] = legacy
     best.update({k: str(v) for k, v in recorder_kw.items()})
     return best
 
 
 def compare(n: int = 20000, repeat: int = 3) -> dict:
-    """Legacy and current recorder, alternated ``repeat`` times in one run (best of each),
-    so a machine that slows down mid-run hits both; ``speedup`` = before / after."""
+    """``mcap.writer.Writer`` directly (:func:`writer_cost_us`) and the recorder, alternated
+    ``repeat`` times in one run (best of each), so a machine that slows down mid-run hits
+    both; ``speedup`` = before / after."""
     before = after = None
     for _ in range(max(1, repeat)):
-        b = frame_cost_us(n, legacy=True, repeat=1)
-        a = frame_cost_us(n, legacy=False, repeat=1)
+        b = writer_cost_us(n, repeat=1)
+        a = frame_cost_us(n, repeat=1)
         before = b if before is None or b["mean_us"] < before["mean_us"] else before
         after = a if after is None or a["mean_us"] < after["mean_us"] else after
     assert before is not None and after is not None
@@ -118,11 +164,11 @@ def compare(n: int = 20000, repeat: int = 3) -> dict:
 def _main(argv: list[str]) -> int:
     n = int(argv[0]) if argv else 20000
     res = compare(n)
-    for k in ("before", "after"):
-        r = res[k]
-        print(f"{k:<7} mean {r['mean_us']:6.2f} µs/frame  HIL_STATE_QUATERNION {r['HIL_STATE_QUATERNION_us']:6.2f}"
-              f"  HIL_ACTUATOR_CONTROLS {r['HIL_ACTUATOR_CONTROLS_us']:6.2f}  close {r['close_ms']:6.1f} ms"
-              f"  {r['bytes_per_frame']:5.1f} B/frame")
+    b, r = res["before"], res["after"]
+    print(f"mcap.Writer mean {b['mean_us']:6.2f} µs/frame  {b['bytes_per_frame']:5.1f} B/frame")
+    print(f"recorder    mean {r['mean_us']:6.2f} µs/frame  HIL_STATE_QUATERNION {r['HIL_STATE_QUATERNION_us']:6.2f}"
+          f"  HIL_ACTUATOR_CONTROLS {r['HIL_ACTUATOR_CONTROLS_us']:6.2f}  close {r['close_ms']:6.1f} ms"
+          f"  {r['bytes_per_frame']:5.1f} B/frame")
     print(f"speedup {res['speedup']:.1f}x")
     return 0
 

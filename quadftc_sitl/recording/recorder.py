@@ -67,12 +67,12 @@ import threading
 import time
 from typing import Any
 
-from mcap.writer import CompressionType, IndexType, Writer
 from pymavlink.dialects.v20 import common as mavlink_dialect
 
 from .fastdecode import fast_decoder
 from .jsonrow import JsonRow
 from .mcapwriter import FastWriter
+from .topics import FAULTS_TOPIC
 from .schemas import message_schema_bytes, message_to_json, schema_name
 
 __all__ = ["FlightRecorder", "JsonRow", "RAW_ENCODING", "raw_topic", "message_topic"]
@@ -100,14 +100,6 @@ def raw_topic(link: str, direction: str) -> str:
 
 def message_topic(link: str, direction: str, msgname: str) -> str:
     return f"/{link}/{direction}/{msgname}"
-
-
-def _compression() -> CompressionType:
-    try:
-        import zstandard  # noqa: F401
-    except ImportError:
-        return CompressionType.NONE
-    return CompressionType.ZSTD
 
 
 def _json_safe(obj: Any) -> Any:
@@ -157,13 +149,15 @@ class _Decoder:
 class _Link:
     """One (link, direction): its raw channel, pymavlink decoder and decoded channels."""
 
-    __slots__ = ("cid", "topic", "decoder", "msg")
+    __slots__ = ("cid", "topic", "decoder", "msg", "watch")
 
-    def __init__(self, cid: int, topic: str) -> None:
+    def __init__(self, cid: int, topic: str, watch: dict | None = None) -> None:
         self.cid = cid
         self.topic = topic
         self.decoder = _Decoder()
         self.msg: dict[int, tuple[int, str]] = {}  # msgid -> (channel id, topic)
+        # msgid -> callback(json bytes, log_time_ns): the well-known channels' inputs
+        self.watch: dict = watch if watch is not None else {}
 
 
 class FlightRecorder:
@@ -173,9 +167,12 @@ class FlightRecorder:
     may share one recorder.
 
     ``compression`` of the chunks: ``"zstd"`` (default, level 1), ``"lz4"`` or ``""``
-    (none); ``chunk_size`` in bytes before compression.  ``legacy=True`` records as the
-    first version did (pymavlink's parser for every frame, float64 digits for float32
-    fields, ``mcap.writer.Writer`` with zstd level 3): only for benchmarks and tests.
+    (none); ``chunk_size`` in bytes before compression.
+
+    ``motors`` ([(x_m, y_m)] of rotors 1..4, from the vehicle file): also write Foxglove's
+    well-known channels (:mod:`.wellknown`: transforms, pose, scene, log) from the frames seen.
+    ``live``: a :class:`.live.LiveServer` (or anything with ``offer(topic, payload, ns)``)
+    that gets every JSON message written, to thin and serve.
     """
 
     def __init__(
@@ -187,24 +184,14 @@ class FlightRecorder:
         library: str = "quadftc-sitl",
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         compression: str = DEFAULT_COMPRESSION,
-        legacy: bool = False,
+        motors=None,
+        live=None,
     ) -> None:
         self.path = os.fspath(path)
         self._lock = threading.Lock()
         self.flush_interval_s = float(flush_interval_s)
-        self.legacy = bool(legacy)
         self._file = open(self.path, "wb")
-        self._writer: Any
-        if self.legacy:
-            self._writer = Writer(
-                self._file,
-                chunk_size=512 * 1024,
-                compression=_compression(),
-                index_types=IndexType.ALL,
-                enable_crcs=True,
-            )
-        else:
-            self._writer = FastWriter(self._file, chunk_size=chunk_size, compression=compression)
+        self._writer = FastWriter(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile=profile, library=library)
         self._flush_stream()  # header on disk at once: even a tiny file is recognisable
         self._last_flush = time.monotonic()
@@ -213,8 +200,8 @@ class FlightRecorder:
         self.write_error: BaseException | None = None
         self.internal_errors = 0  # bugs caught in frame(); the raw frame is still written
         self.flush_count = 0  # number of periodic/explicit flushes done (tests, monitoring)
-        self._fast = None if self.legacy else fast_decoder()
-        self._short_floats = not self.legacy
+        self._fast = fast_decoder()
+        self._short_floats = True
 
         self._counts: dict[str, int] = {}
         # Caches so the hot path does no string building or registration work.
@@ -223,6 +210,43 @@ class FlightRecorder:
         self._schema_ids: dict[str, int] = {}  # schema name -> id
         self.undecodable: dict[str, int] = {}  # raw topic -> frames with no decodable message
         self.unknown: dict[str, int] = {}  # raw topic -> messages with ids not in the dialect
+        self.schemas: dict[str, tuple[str, bytes]] = {}  # JSON topic -> (schema name, data)
+        self.live = live
+        self.view = None
+        self._watch: dict = {}
+        if motors is not None:
+            self._attach_view(motors)
+
+    def _attach_view(self, motors) -> None:
+        from .wellknown import FrameWatch, SceneView, TOPICS, schema_bytes
+        for topic, name in TOPICS.items():
+            self.schemas[topic] = (name, schema_bytes(name))
+        self.view = FrameWatch(SceneView(motors, self._emit_wellknown))
+        self._watch = self.view.watch
+        for key, ln in self._links.items():
+            ln.watch = self._watch.get(key, {})
+
+    def _emit_wellknown(self, topic: str, payload: bytes, log_time_ns: int) -> None:
+        cid = self._json_channels.get(topic)
+        if cid is None:
+            name, data = self.schemas[topic]
+            sid = self._schema_id(name, data)
+            cid = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                schema_id=sid, metadata={})
+            self._json_channels[topic] = cid
+            self._counts[topic] = 0
+        self._writer.add_message(cid, log_time_ns, payload, time.time_ns())
+        self._counts[topic] += 1
+        if self.live is not None:
+            self.live.offer(topic, payload, log_time_ns)
+
+    def _watched(self, cb, payload: bytes, log_time_ns: int) -> None:
+        try:
+            cb(payload, log_time_ns)
+        except OSError as exc:
+            self._failed(exc)
+        except Exception as exc:   # a view bug must never cost the flight's data
+            self._internal_error(exc)
 
     # ------------------------------------------------------------ channels
     def _schema_id(self, name: str, data: bytes) -> int:
@@ -244,7 +268,7 @@ class FlightRecorder:
                 schema_id=0,
                 metadata={"link": link, "direction": direction, "format": RAW_FORMAT},
             )
-            entry = self._links[key] = _Link(cid, topic)
+            entry = self._links[key] = _Link(cid, topic, self._watch.get(key))
             self._counts[topic] = 0
             self.undecodable[topic] = 0
         return entry
@@ -263,6 +287,7 @@ class FlightRecorder:
             )
             entry = ln.msg[cls.id] = (cid, topic)
             self._counts[topic] = 0
+            self.schemas[topic] = (schema_name(cls), message_schema_bytes(cls))
         return entry
 
     # ------------------------------------------------------------ writing
@@ -341,6 +366,11 @@ class FlightRecorder:
                 cid, topic = self._msg_channel(link, direction, ln, cls)
                 w.add_message(cid, log_time_ns, payload, wall_time_ns)
                 self._counts[topic] += 1
+                if self.live is not None:
+                    self.live.offer(topic, payload, log_time_ns)
+                cb = ln.watch.get(cls.id)
+                if cb is not None:
+                    self._watched(cb, payload, log_time_ns)
             self._maybe_flush()
         except OSError as exc:
             self._failed(exc)
@@ -383,12 +413,16 @@ class FlightRecorder:
                 sid = 0
                 if schema is not None:
                     name = str(schema.get("title") or topic)
-                    sid = self._schema_id(name, json.dumps(schema, separators=(",", ":")).encode())
+                    data = json.dumps(schema, separators=(",", ":")).encode()
+                    sid = self._schema_id(name, data)
+                    self.schemas[topic] = (name, data)
                 cid = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid, metadata={})
                 self._json_channels[topic] = cid
                 self._counts[topic] = 0
             self._writer.add_message(cid, log_time_ns, payload, wall_time_ns)
             self._counts[topic] += 1
+            if self.live is not None:
+                self.live.offer(topic, payload, log_time_ns)
             self._maybe_flush()
         except OSError as exc:
             self._failed(exc)
@@ -502,6 +536,11 @@ class FlightRecorder:
                         except Exception as exc:
                             self._internal_error(exc)
                             return
+                        if self.live is not None:
+                            self.live.offer(ch[1], r[2], log_time_ns)
+                        cb = ln.watch.get(r[0].msgid)
+                        if cb is not None:
+                            self._watched(cb, r[2], log_time_ns)
                         now = time.monotonic()
                         if now - self._last_flush >= self.flush_interval_s:
                             try:
@@ -517,6 +556,11 @@ class FlightRecorder:
         schemaless JSON.  NaN/inf become null."""
         with self._lock:
             self._json_unlocked(topic, obj, log_time_ns, wall_time_ns, schema)
+            if self.view is not None and topic == FAULTS_TOPIC and self._ok:
+                try:
+                    self.view.faults(obj, log_time_ns)
+                except Exception as exc:
+                    self._internal_error(exc)
 
     def declare_json(self, topic: str, schema: dict) -> None:
         """Give the JSON channel ``topic`` its JSON Schema before its first message (for writers
@@ -527,7 +571,9 @@ class FlightRecorder:
                 return
             try:
                 name = str(schema.get("title") or topic)
-                sid = self._schema_id(name, json.dumps(schema, separators=(",", ":")).encode())
+                data = json.dumps(schema, separators=(",", ":")).encode()
+                sid = self._schema_id(name, data)
+                self.schemas[topic] = (name, data)
                 cid = self._writer.register_channel(topic=topic, message_encoding="json",
                                                     schema_id=sid, metadata={})
                 self._json_channels[topic] = cid
@@ -575,7 +621,7 @@ class FlightRecorder:
             self._close_unlocked()
 
 
-def _close_chunk_and_flush(writer: Writer) -> None:
+def _close_chunk_and_flush(writer: Any) -> None:
     """Force out the chunk in progress and flush the writer's buffers.
 
     mcap >= 1.3 has a public ``Writer.flush()`` doing exactly that.  Older

@@ -1,0 +1,126 @@
+"""A flight served live to Foxglove over its WebSocket protocol, with the official ``foxglove-sdk``.
+
+``quadftc run --live``, ``quadftc vehicle --live`` and ``quadftc replay FLIGHT --live`` serve
+the channels a recording has (the decoded MAVLink JSON channels, ``/controller/internals``,
+``/vehicle/faults``) and Foxglove's well-known ones (:mod:`.wellknown`), with the same topics,
+schema names and schemas as the MCAP file, so one layout (``docs/foxglove-layout.json``) works
+on both.  Raw MAVLink channels are not served (Foxglove cannot show them).
+
+Never slows the flight: :meth:`LiveServer.offer` is called on the recording path and only
+compares a time stamp, then hands the bytes to the SDK, whose server thread (Rust, off the GIL)
+writes to the clients.  Data channels are thinned to ``rate_hz`` of *simulated* time per topic
+(the well-known channels already come at their viewing rates); what is thinned is counted in
+:attr:`LiveServer.thinned`.  A client that reads too slowly loses the oldest messages of its
+own queue (the SDK's ``message_backlog_size``, default :data:`BACKLOG`): the SDK does not say
+how many, so that loss is bounded but not counted here.
+"""
+from __future__ import annotations
+
+import sys
+
+__all__ = ["BACKLOG", "DEFAULT_ADDRESS", "LiveServer", "parse_address"]
+
+DEFAULT_ADDRESS = "127.0.0.1:8765"
+BACKLOG = 1024
+RATE_HZ = 50.0
+# already at their viewing rate (and /tf carries two frames at one time stamp): never thinned
+_UNTHINNED = ("/tf", "/vehicle/pose", "/vehicle/scene", "/log", "/vehicle/faults")
+
+
+def parse_address(text: str | None) -> tuple[str, int]:
+    """``HOST:PORT``, ``:PORT``, ``PORT`` or None (the default) -> (host, port)."""
+    text = (text or DEFAULT_ADDRESS).strip()
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = "", text
+    host = host.strip("[]") or "127.0.0.1"
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"--live: not HOST:PORT: {text!r}") from None
+    if not 0 <= p <= 65535:
+        raise ValueError(f"--live: port out of range: {p}")
+    return host, p
+
+
+class LiveServer:
+    """The Foxglove WebSocket server of one process.  ``schemas``: topic -> (schema name, JSON
+    Schema bytes), e.g. the recorder's :attr:`~.recorder.FlightRecorder.schemas` (shared, so a
+    channel is advertised with its schema the first time a message comes)."""
+
+    def __init__(self, address: str | None = None, *, schemas: dict | None = None,
+                 rate_hz: float = RATE_HZ, name: str = "quadftc-sitl", backlog: int = BACKLOG,
+                 quiet: bool = False):
+        import foxglove
+        self._fg = foxglove
+        self.host, port = parse_address(address)
+        self.context = foxglove.Context()
+        self.server = foxglove.start_server(name=name, host=self.host, port=port,
+                                            context=self.context, message_backlog_size=backlog)
+        self.port = self.server.port
+        self.schemas = schemas if schemas is not None else {}
+        self.period_ns = int(1e9 / rate_hz)
+        self.channels: dict[str, object] = {}
+        self.due: dict[str, int] = {}
+        self.sent = 0
+        self.thinned = 0
+        self.errors = 0
+        if not quiet:
+            print(f"live: Foxglove WebSocket server on ws://{self.host}:{self.port} "
+                  f"(Foxglove: Open connection, Foxglove WebSocket)", file=sys.stderr, flush=True)
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.host}:{self.port}"
+
+    def _channel(self, topic: str):
+        fg = self._fg
+        entry = self.schemas.get(topic)
+        if entry is None:
+            ch = fg.Channel(topic, message_encoding="json", context=self.context)
+        else:
+            name, data = entry
+            ch = fg.Channel(topic, message_encoding="json", context=self.context,
+                            schema=fg.Schema(name=name, encoding="jsonschema", data=bytes(data)))
+        self.channels[topic] = ch
+        return ch
+
+    def offer(self, topic: str, payload: bytes, log_time_ns: int) -> None:
+        """One JSON message of ``topic`` at simulated ``log_time_ns``: served unless thinned.
+        Never raises, never blocks."""
+        if topic not in _UNTHINNED:
+            due = self.due.get(topic, 0)
+            if log_time_ns < due and log_time_ns + self.period_ns >= due:
+                self.thinned += 1
+                return
+            self.due[topic] = log_time_ns - log_time_ns % self.period_ns + self.period_ns
+        try:
+            ch = self.channels.get(topic)
+            if ch is None:
+                ch = self._channel(topic)
+            ch.log(payload, log_time=log_time_ns)
+            self.sent += 1
+        except Exception:
+            self.errors += 1
+
+    def reset(self, schemas: dict) -> None:
+        """A new flight (the next law): its recorder's schemas; the old channels are
+        unadvertised, so a law's internals come with their own schema."""
+        for ch in self.channels.values():
+            try:
+                ch.close()
+            except Exception:
+                pass
+        self.channels.clear()
+        self.due.clear()
+        self.schemas = schemas
+
+    def stats(self) -> dict:
+        return {"url": self.url, "sent": self.sent, "thinned": self.thinned,
+                "errors": self.errors, "channels": len(self.channels)}
+
+    def close(self) -> None:
+        try:
+            self.server.stop()
+        except Exception:
+            pass
