@@ -1,0 +1,78 @@
+"""A minimal Foxglove WebSocket client for the tests (the ``websockets`` package): handshake
+(subprotocol ``foxglove.sdk.v1``, what the official SDK's server speaks; the older
+``foxglove.websocket.v1`` is offered too), serverInfo, advertise, subscribe, and messageData
+frames (opcode 1: subscription id u32, log time u64, payload) counted per topic."""
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import time
+
+import websockets
+
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+
+async def _connect(url: str, deadline: float):
+    while True:
+        try:
+            return await websockets.connect(url, subprotocols=SUBPROTOCOLS, open_timeout=2,
+                                            max_size=None)
+        except (OSError, websockets.exceptions.WebSocketException, asyncio.TimeoutError):
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.05)
+
+
+async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
+                  read: bool = True) -> dict:
+    """Connect, subscribe to every channel as it is advertised, read for ``seconds`` (or until
+    the server goes away). Returns {"server": serverInfo, "channels": {topic: advertised
+    channel}, "counts": {topic: n}, "first": {topic: payload}, "times": {topic: [log ns]}}.
+    ``read=False``: subscribe, then never read again (a stalled client)."""
+    ws = await _connect(url, time.monotonic() + connect_timeout)
+    out = {"subprotocol": ws.subprotocol, "server": None, "channels": {}, "counts": {},
+           "first": {}, "times": {}}
+    subs: dict[int, str] = {}
+    next_sub = 1
+    end = time.monotonic() + seconds
+    try:
+        while time.monotonic() < end:
+            try:
+                msg = await asyncio.wait_for(ws.recv(), timeout=max(0.01, end - time.monotonic()))
+            except asyncio.TimeoutError:
+                break
+            except websockets.exceptions.ConnectionClosed:
+                break
+            if isinstance(msg, str):
+                d = json.loads(msg)
+                if d.get("op") == "serverInfo":
+                    out["server"] = d
+                elif d.get("op") == "advertise":
+                    new = []
+                    for ch in d["channels"]:
+                        out["channels"][ch["topic"]] = ch
+                        subs[next_sub] = ch["topic"]
+                        new.append({"id": next_sub, "channelId": ch["id"]})
+                        next_sub += 1
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                    if not read:
+                        await asyncio.sleep(seconds)
+                        break
+            elif msg and msg[0] == 1:
+                sub, t = struct.unpack_from("<IQ", msg, 1)
+                topic = subs.get(sub, "?")
+                out["counts"][topic] = out["counts"].get(topic, 0) + 1
+                out["first"].setdefault(topic, bytes(msg[13:]))
+                out["times"].setdefault(topic, []).append(t)
+    finally:
+        try:
+            await ws.close()
+        except Exception:
+            pass
+    return out
+
+
+def collect_sync(url: str, seconds: float, **kw) -> dict:
+    return asyncio.run(collect(url, seconds, **kw))

@@ -1,0 +1,258 @@
+"""Foxglove: the well-known channels of a recording, and the live WebSocket server.
+
+The messages are checked two ways: against the JSON Schemas the recording carries (jsonschema),
+and by building each one as the official SDK's own message type (``foxglove.messages``, from
+the ``foxglove-sdk`` package: unknown or mistyped fields raise there) with exactly the fields
+that type has, then encoding it.  The poses are checked against a known attitude.
+"""
+from __future__ import annotations
+
+import asyncio
+import inspect
+import json
+import math
+import re
+import socket
+import subprocess
+import sys
+import time
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from quadftc_sitl.recording.recorder import FlightRecorder
+from quadftc_sitl.recording.wellknown import SCHEMAS, TOPICS, SceneView, loss_color
+
+fg = pytest.importorskip("foxglove.messages")
+
+# field name -> SDK type of a nested message (the same name means the same type in every
+# foxglove message this project writes)
+_NESTED = {"timestamp": "Timestamp", "lifetime": "Duration", "translation": "Vector3",
+           "rotation": "Quaternion", "position": "Vector3", "orientation": "Quaternion",
+           "pose": "Pose", "size": "Vector3", "color": "Color", "metadata": "KeyValuePair",
+           "entities": "SceneEntity", "deletions": "SceneEntityDeletion",
+           "cubes": "CubePrimitive", "cylinders": "CylinderPrimitive",
+           "arrows": "ArrowPrimitive", "spheres": "SpherePrimitive", "lines": "LinePrimitive",
+           "triangles": "TriangleListPrimitive", "texts": "TextPrimitive",
+           "models": "ModelPrimitive"}
+
+
+def _fields(cls) -> list[str]:
+    sig = cls.__text_signature__
+    return re.findall(r"(\w+)=", sig) if "=" in sig else re.findall(r"\((\w+)", sig)
+
+
+def sdk_message(type_name: str, d):
+    """Build ``d`` as the SDK's ``foxglove.messages.<type_name>``: every field of that type
+    present, no other, each nested one built the same way."""
+    cls = getattr(fg, type_name)
+    if type_name in ("Timestamp", "Duration"):
+        assert set(d) == {"sec", "nsec"}, d
+        return cls(d["sec"], d["nsec"])
+    want = set(_fields(cls))
+    assert set(d) == want, (type_name, set(d) ^ want)
+    kw = {}
+    for k, v in d.items():
+        if k in _NESTED:
+            sub = _NESTED[k]
+            kw[k] = [sdk_message(sub, x) for x in v] if isinstance(v, list) else \
+                sdk_message(sub, v)
+        elif type_name == "Log" and k == "level":
+            kw[k] = {1: fg.LogLevel.Debug, 2: fg.LogLevel.Info, 3: fg.LogLevel.Warning,
+                     4: fg.LogLevel.Error, 5: fg.LogLevel.Fatal}[v]
+        else:
+            kw[k] = v
+    return cls(**kw)
+
+
+def _check_message(schema_name: str, payload: bytes, schema_data: bytes | None = None):
+    d = json.loads(payload)
+    jsonschema.validate(d, json.loads(schema_data) if schema_data else SCHEMAS[schema_name])
+    msg = sdk_message(schema_name.split(".", 1)[1], d)
+    assert msg.encode()   # the SDK serialises it (protobuf)
+    return d
+
+
+def _rot(q, v):
+    """Rotate vector v by unit quaternion q = (w, x, y, z)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # v' = v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx
+    ccx, ccy, ccz = y * cz - z * cy, z * cx - x * cz, x * cy - y * cx
+    return (vx + 2 * (w * cx + ccx), vy + 2 * (w * cy + ccy), vz + 2 * (w * cz + ccz))
+
+
+MOTORS = [(0.225, -0.225), (0.225, 0.225), (-0.225, 0.225), (-0.225, -0.225)]
+
+
+def test_scene_from_a_known_attitude():
+    """Roll +30 deg in MAVLink (right side down, NED/FRD): in Foxglove's z-up world (the
+    paper's frames, FLU body) the body's +y (left) axis must point up, rotor 1 (front right)
+    must be lower than rotor 2 (front left); the loss colours and the ghost follow."""
+    out = []
+    view = SceneView(MOTORS, lambda t, p, ns: out.append((t, json.loads(p), ns)))
+    r = math.radians(30)
+    q_ned = (math.cos(r / 2), math.sin(r / 2), 0.0, 0.0)      # roll about the forward axis
+    view.reference_q((1.0, 0.0, 0.0, 0.0))
+    view.set_loss([0.0, 0.5, 0.0, 1.0], 0)
+    view.state(0, q_ned, (1.0, 2.0, 10.0))
+    by = {}
+    for t, d, ns in out:
+        by.setdefault(t, []).append(d)
+    tf = {d["child_frame_id"]: d for d in by["/tf"]}
+    assert set(tf) == {"base_link", "reference"}
+    body = tf["base_link"]
+    assert body["parent_frame_id"] == "world"
+    assert body["translation"] == {"x": 1.0, "y": 2.0, "z": 10.0}
+    rq = body["rotation"]
+    q = (rq["w"], rq["x"], rq["y"], rq["z"])
+    left = _rot(q, (0.0, 1.0, 0.0))
+    assert left[2] == pytest.approx(math.sin(r)) and left[1] == pytest.approx(math.cos(r))
+    assert _rot(q, (0.0, 0.0, 1.0))[2] == pytest.approx(math.cos(r))
+    ent = {e["id"]: e for e in by["/vehicle/scene"][-1]["entities"]}
+    assert ent["vehicle"]["frame_id"] == "base_link" and ent["vehicle"]["frame_locked"]
+    assert ent["reference"]["frame_id"] == "reference"
+    rotors = ent["vehicle"]["cylinders"]
+    pos = [(c["pose"]["position"]["x"], c["pose"]["position"]["y"]) for c in rotors]
+    assert pos == MOTORS
+    z = [_rot(q, (c["pose"]["position"]["x"], c["pose"]["position"]["y"],
+                  c["pose"]["position"]["z"]))[2] for c in rotors]
+    assert z[0] < z[1] and z[3] < z[2]   # right side down
+    assert [c["color"] for c in rotors] == [loss_color(x, 0.85) for x in (0, 0.5, 0, 1)]
+    assert rotors[3]["color"]["r"] == 1.0 and rotors[3]["color"]["g"] == 0.0
+    assert rotors[0]["color"]["g"] == 1.0 and rotors[0]["color"]["r"] == 0.0
+    assert tf["reference"]["rotation"] == {"x": 1.0 * 0, "y": -0.0, "z": -0.0, "w": 1.0}
+    assert by["/vehicle/pose"][0]["pose"]["orientation"] == rq
+    for t, d, _ in out:
+        _check_message(TOPICS[t], json.dumps(d).encode())
+
+
+def test_log_levels_chunks_and_duplicates():
+    out = []
+    view = SceneView(MOTORS, lambda t, p, ns: out.append(json.loads(p)))
+    view.statustext(5, 4, "Fault: motor 1")          # MAV_SEVERITY_WARNING
+    view.statustext(5, 4, "Fault: motor 1")          # the same, on the second GCS link
+    view.statustext(6, 3, "a" * 50, chunk_id=7, chunk_seq=0)
+    view.statustext(6, 3, "bc", chunk_id=7, chunk_seq=1)
+    view.statustext(7, 0, "emergency")
+    assert [(d["level"], d["message"]) for d in out] == [
+        (3, "Fault: motor 1"), (4, "a" * 50 + "bc"), (5, "emergency")]
+    for d in out:
+        _check_message("foxglove.Log", json.dumps(d).encode())
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    """A short lockstep flight (2.5 s, motor 4 loses 20 % at 1 s) through ``quadftc run``."""
+    from _sitl import write_scenario
+    out = tmp_path_factory.mktemp("fox")
+    sc = write_scenario(out, duration=2.5, fault_t=1.0)
+    subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "run", str(sc), "--law",
+                    "smc", "--gcs", "none", "--no-report", "--quiet",
+                    "--out", str(out)], check=True, timeout=120, stderr=subprocess.DEVNULL)
+    (path,) = out.glob("*/smc.mcap")
+    return path
+
+
+def test_recording_has_valid_well_known_channels(flight):
+    with open(flight, "rb") as fh:
+        reader = make_reader(fh)
+        seen: dict[str, list] = {}
+        for schema, ch, m in reader.iter_messages(topics=list(TOPICS)):
+            assert schema.name == TOPICS[ch.topic] and schema.encoding == "jsonschema"
+            assert ch.message_encoding == "json"
+            d = _check_message(schema.name, m.data, schema.data)
+            seen.setdefault(ch.topic, []).append((m.log_time, d))
+    assert set(seen) == set(TOPICS)
+    # 50 Hz of simulated time over 2.5 s
+    assert 120 <= len(seen["/vehicle/pose"]) <= 130
+    frames = {d["child_frame_id"] for _, d in seen["/tf"]}
+    assert frames == {"base_link", "reference"}
+    scene_frames = {e["frame_id"] for _, d in seen["/vehicle/scene"] for e in d["entities"]}
+    assert scene_frames <= frames | {"world"}
+    # the fault reaches the rotors' colours and the Log panel
+    with open(flight, "rb") as fh:
+        faults = [json.loads(m.data) for *_, m in make_reader(fh).iter_messages(
+            topics=["/vehicle/faults"])]
+    hit = [f for f in faults if any(f["loss"])]
+    assert hit, faults
+    last = seen["/vehicle/scene"][-1][1]["entities"][0]
+    assert [c["color"] for c in last["cylinders"]] == [loss_color(x, 0.85)
+                                                       for x in hit[-1]["loss"]]
+    assert any("Fault" in d["message"] and d["level"] == 3 for _, d in seen["/log"])
+    # message times are the log times
+    t, d = seen["/vehicle/pose"][3]
+    assert d["timestamp"]["sec"] * 10**9 + d["timestamp"]["nsec"] == t
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_live_run_with_a_real_client(tmp_path):
+    """``quadftc run --realtime --live``: a WebSocket client does the handshake, sees the
+    channels advertised with the recording's schema names, subscribes and gets the 3D and data
+    channels at their viewing rates; the MCAP of the same flight has the same names."""
+    from _fgclient import collect_sync
+    from _sitl import write_scenario
+    sc = write_scenario(tmp_path, duration=3.0, fault_t=1.0)
+    port = _free_tcp_port()
+    p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(sc), "--law",
+                          "smc", "--gcs", "none", "--no-report", "--quiet", "--realtime",
+                          "--live", f"127.0.0.1:{port}", "--out", str(tmp_path)],
+                         stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    try:
+        got = collect_sync(f"ws://127.0.0.1:{port}", seconds=15.0)
+    finally:
+        err = p.communicate(timeout=60)[1].decode()
+    assert p.returncode == 0, err
+    assert "Foxglove WebSocket server on ws://127.0.0.1" in err
+    assert got["subprotocol"] == "foxglove.sdk.v1" and got["server"]["name"] == "quadftc-sitl"
+    chans = got["channels"]
+    for topic, name in TOPICS.items():
+        assert chans[topic]["schemaName"] == name and chans[topic]["schemaEncoding"] == \
+            "jsonschema" and chans[topic]["encoding"] == "json"
+    (mcap,) = tmp_path.glob("*/smc.mcap")
+    with open(mcap, "rb") as fh:
+        summ = make_reader(fh).get_summary()
+    rec = {c.topic: summ.schemas[c.schema_id] for c in summ.channels.values() if c.schema_id}
+    for topic, ch in chans.items():
+        assert rec[topic].name == ch["schemaName"], topic
+        assert json.loads(rec[topic].data) == json.loads(ch["schema"]), topic
+    n = got["counts"]
+    # ~3 s of flight at 50 Hz; the client may connect a little late
+    assert 100 <= n.get("/vehicle/pose", 0) <= 151, n
+    assert 100 <= n.get("/controller/internals", 0) <= 151, n   # thinned from 1 kHz
+    assert n.get("/tf", 0) >= 2 * 100 - 2
+    assert n.get("/vehicle/scene", 0) >= 20
+    for topic in ("/tf", "/vehicle/pose", "/vehicle/scene", "/log"):
+        _check_message(TOPICS[topic], got["first"][topic], chans[topic]["schema"].encode())
+    t = got["times"]["/controller/internals"]
+    assert all(b - a >= 20_000_000 - 1_000_000 for a, b in zip(t, t[1:]))   # sim-time thinning
+
+
+def test_live_stalled_client_does_not_stall_lockstep(tmp_path):
+    """A client that subscribes to everything and then never reads: the lockstep flight still
+    runs to its end and its file is complete."""
+    import threading
+    from _fgclient import collect_sync
+    from _sitl import write_scenario
+    sc = write_scenario(tmp_path, duration=4.0, fault_t=1.0)
+    port = _free_tcp_port()
+    p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(sc), "--law",
+                          "smc", "--gcs", "none", "--no-report", "--quiet",
+                          "--live", f"127.0.0.1:{port}", "--out", str(tmp_path)],
+                         stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    th = threading.Thread(target=collect_sync, args=(f"ws://127.0.0.1:{port}", 20.0),
+                          kwargs={"read": False}, daemon=True)
+    th.start()
+    err = p.communicate(timeout=90)[1].decode()
+    assert p.returncode == 0, err
+    from quadftc_sitl.recording.logtools import check
+    (mcap,) = tmp_path.glob("*/smc.mcap")
+    res = check(mcap)
+    assert res.complete and res.channel_counts["/controller/internals"] == 4000
