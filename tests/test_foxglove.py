@@ -12,10 +12,12 @@ import inspect
 import json
 import math
 import re
+import shutil
 import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import jsonschema
 import pytest
@@ -256,3 +258,67 @@ def test_live_stalled_client_does_not_stall_lockstep(tmp_path):
     (mcap,) = tmp_path.glob("*/smc.mcap")
     res = check(mcap)
     assert res.complete and res.channel_counts["/controller/internals"] == 4000
+
+
+def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
+    """``quadftc replay`` of a lockstep recording (simulated time is its default) to MAVProxy
+    1.8 as the ground station: MAVProxy's own telemetry log has >= 20 ATTITUDE per simulated
+    second over the flight, spaced by simulated time / speed, and the fault's STATUSTEXT."""
+    from pymavlink import mavutil
+    from _sitl import free_udp_port
+    mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
+    if not Path(mavproxy).exists():
+        pytest.skip("MAVProxy not installed")
+    port = free_udp_port()
+    tlog = tmp_path / "gcs.tlog"
+    mp = subprocess.Popen([sys.executable, mavproxy, f"--master=udpin:127.0.0.1:{port}",
+                           "--daemon", "--non-interactive", f"--logfile={tlog}",
+                           f"--state-basedir={tmp_path}"], cwd=tmp_path,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                          stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 30
+        while not tlog.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.5)
+        r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "replay", str(flight),
+                            "--to", f"udpout:127.0.0.1:{port}", "--speed", "2"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert "simulated time" in r.stdout
+        time.sleep(1.0)
+    finally:
+        mp.terminate()
+        try:
+            mp.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            mp.kill()
+    m = mavutil.mavlink_connection(str(tlog))
+    att, texts = [], []
+    while True:
+        x = m.recv_match(type=["ATTITUDE", "STATUSTEXT"])
+        if x is None:
+            break
+        (att if x.get_type() == "ATTITUDE" else texts).append((x._timestamp, x))
+    sim = [x.time_boot_ms for _, x in att]
+    window = [t for t in sim if 500 <= t < 2000]
+    assert len(window) / 1.5 >= 20, len(window)
+    wall = att[-1][0] - att[0][0]
+    assert 0.8 <= wall <= 2.5, wall           # 2.4 s of flight at x2: about 1.2 s
+    assert any("Fault" in x.text for _, x in texts), [x.text for _, x in texts]
+
+
+def test_replay_live_serves_the_scene(flight):
+    from _fgclient import collect_sync
+    port = _free_tcp_port()
+    p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "replay", str(flight),
+                          "--to", "udpout:127.0.0.1:9", "--speed", "1", "--live",
+                          f"127.0.0.1:{port}"], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    try:
+        got = collect_sync(f"ws://127.0.0.1:{port}", seconds=8.0)
+    finally:
+        p.wait(timeout=30)
+    assert {t: c["schemaName"] for t, c in got["channels"].items() if t in TOPICS} == TOPICS
+    assert got["counts"].get("/vehicle/pose", 0) >= 80, got["counts"]
+    assert got["counts"].get("/controller/internals", 0) >= 80

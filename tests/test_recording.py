@@ -27,7 +27,8 @@ from mcap.reader import make_reader
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadftc_sitl.recording.logtools import LogError, check, export_csv, export_tlog, iter_frames, recover, replay
+from quadftc_sitl.recording.logtools import LogError, check, iter_frames, recover
+from quadftc_sitl.recording.exports import export_csv, export_tlog, replay
 from quadftc_sitl.recording.recorder import FlightRecorder
 from quadftc_sitl.recording.schemas import message_schema, message_to_json
 

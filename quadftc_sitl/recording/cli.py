@@ -104,7 +104,8 @@ def _log_recover(args) -> int:
 
 
 def _replay(args) -> int:
-    from .logtools import LogError, replay
+    from .exports import replay, replay_sim, recording_mode
+    from .logtools import LogError
 
     if args.speed <= 0:
         _err("replay", "--speed must be > 0")
@@ -119,9 +120,18 @@ def _replay(args) -> int:
             print(f"\r[replay] {n} frames sent, t = {t_s:.2f} s", end="" if tty else "\n",
                   file=sys.stderr, flush=True)
 
+    sim = args.sim_time if args.sim_time is not None else recording_mode(args.file) == "lockstep"
+    live = None
     try:
-        n = replay(args.file, args.to, speed=args.speed, start_s=args.start, end_s=args.end,
-                   link=args.link, direction=args.direction, progress=progress)
+        if args.live is not None:
+            from .live import LiveServer
+            live = LiveServer(args.live)
+        if sim:
+            n = replay_sim(args.file, args.to, speed=args.speed, start_s=args.start,
+                           end_s=args.end, progress=progress, live=live)
+        else:
+            n = replay(args.file, args.to, speed=args.speed, start_s=args.start, end_s=args.end,
+                       link=args.link, direction=args.direction, progress=progress)
     except LogError as exc:
         _err("replay", str(exc))
         return EXIT_UNUSABLE
@@ -132,8 +142,15 @@ def _replay(args) -> int:
         print("", file=sys.stderr)
         _err("replay", "interrupted")
         return 130
+    finally:
+        if live is not None:
+            live.close()
     if tty:
         print("", file=sys.stderr)
+    if sim:
+        print(f"{n} messages sent to {args.to} (simulated time, x{args.speed:g}; ground-station "
+              f"stream regenerated from the recorded state)")
+        return EXIT_OK if n else 1
     print(f"{n} frames sent to {args.to} (/{args.link}/{args.direction}/raw)")
     if n == 0:
         _err("replay", f"no frames on /{args.link}/{args.direction}/raw in that window "
@@ -146,7 +163,8 @@ def _replay(args) -> int:
 
 
 def _export(args) -> int:
-    from .logtools import LogError, check, export_csv, export_tlog
+    from .exports import export_csv, export_tlog
+    from .logtools import LogError, check
 
     if not args.tlog and not args.csv:
         _err("export", "nothing to do: give --tlog OUT.tlog and/or --csv DIR")
@@ -231,8 +249,16 @@ def register(sub) -> None:
     p.set_defaults(func=lambda a, _p=p: (_p.print_help(), 2)[1])
 
     p = sub.add_parser("replay", help="re-send a recorded flight to a ground station",
-                       description="Re-send the raw MAVLink frames of one link with their "
-                                   "recorded (wall-clock) spacing, e.g. to QGroundControl.")
+                       description="Replay a flight to a ground station (e.g. QGroundControl, "
+                                   "MAVProxy). Lockstep recordings (the default of 'quadftc "
+                                   "run') replay in simulated time by default: paced by the "
+                                   "simulated clock, with the ground-station stream (HEARTBEAT, "
+                                   "SYS_STATUS, ATTITUDE, ATTITUDE_QUATERNION, "
+                                   "LOCAL_POSITION_NED, SERVO_OUTPUT_RAW at the live rates) "
+                                   "regenerated from the recorded 1 kHz state and each "
+                                   "STATUSTEXT at its simulated time. Real-time recordings, and "
+                                   "--wall-time, re-send the raw frames of one link with their "
+                                   "recorded wall-clock spacing.")
     p.add_argument("file", help="flight MCAP")
     p.add_argument("--to", default="udpout:127.0.0.1:14550",
                    help="pymavlink connection (default udpout:127.0.0.1:14550)")
@@ -242,6 +268,17 @@ def register(sub) -> None:
     p.add_argument("--end", type=float, default=None, metavar="S", help="up to this simulated time")
     p.add_argument("--link", default="gcs", help="recorded link (default gcs)")
     p.add_argument("--direction", default="tx", choices=("tx", "rx"), help="default tx")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--sim-time", dest="sim_time", action="store_true", default=None,
+                   help="pace by simulated time, regenerate the GCS stream (default for "
+                        "lockstep recordings)")
+    g.add_argument("--wall-time", dest="sim_time", action="store_false",
+                   help="re-send the raw frames of --link with their wall-clock spacing "
+                        "(default for real-time recordings)")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
+                   metavar="HOST:PORT",
+                   help="also serve the replay to Foxglove over WebSocket (default "
+                        "127.0.0.1:8765); with --sim-time")
     p.set_defaults(func=_replay)
 
     p = sub.add_parser("export", help="export a flight log to tlog or CSV",

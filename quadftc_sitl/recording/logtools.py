@@ -4,9 +4,8 @@
 * :func:`recover` - rewrite whatever survived of an unfinished file (crash,
   SIGKILL, full disk) as a complete, indexed MCAP.
 * :func:`iter_frames` - raw MAVLink frames, in file order.
-* :func:`export_tlog` - MAVLink telemetry log (Mission Planner / mavlogdump).
-* :func:`export_csv`  - one CSV per JSON channel.
-* :func:`replay`  - re-send recorded frames with their original timing.
+
+Exports (tlog, CSV) and replay are in :mod:`.exports`.
 
 Errors about the file itself (missing, empty, not MCAP, truncated, no
 messages) are raised as :class:`LogError` with a message naming the file.
@@ -19,12 +18,9 @@ publish_time = wall time, both ns.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
-import re
 import struct
-import time
 import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
@@ -47,16 +43,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from .recorder import RAW_ENCODING
 
-__all__ = [
-    "CheckResult",
-    "LogError",
-    "check",
-    "export_csv",
-    "export_tlog",
-    "iter_frames",
-    "recover",
-    "replay",
-]
+__all__ = ["CheckResult", "LogError", "check", "iter_frames", "recover"]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_RECORD_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, crc
@@ -455,216 +442,3 @@ def iter_frames(
         if end_ns is not None and t >= end_ns:
             continue
         yield t, msg.publish_time, ch.metadata["link"], ch.metadata["direction"], msg.data
-
-
-# ---------------------------------------------------------------- exports
-
-
-def export_tlog(path: str | os.PathLike, out_tlog: str | os.PathLike, link: str = "gcs", direction: str = "tx") -> int:
-    """Write a MAVLink telemetry log (``.tlog``) of one link/direction.
-
-    Each message is a big-endian uint64 timestamp in microseconds since the
-    Unix epoch followed by the MAVLink frame.  The timestamp is the
-    *publish (wall) time*: tlog readers (mavlogdump, Mission Planner) treat
-    it as a Unix date, which simulated time (from 0) is not.
-
-    Frames are re-parsed and only valid MAVLink messages are written, one
-    per record (a datagram with several messages gives several records;
-    garbage - including the blanked SETUP_SIGNING, whose CRC no longer
-    matches - is left out), because a tlog reader loses sync on garbage.
-    Returns the number of messages written.
-    """
-    from pymavlink.dialects.v20 import common as mavlink_dialect
-
-    parsers: dict[tuple[str, str], Any] = {}
-    n = 0
-    tmp = os.fspath(out_tlog) + ".part"
-    with open(tmp, "wb") as out:
-        for _, pub, lk, dr, raw in iter_frames(path, link, direction):
-            mav = parsers.get((lk, dr))
-            if mav is None:
-                mav = parsers[(lk, dr)] = mavlink_dialect.MAVLink(None)
-                mav.robust_parsing = True
-            try:
-                msgs = mav.parse_buffer(raw) or []
-            except Exception:
-                msgs = []
-            # drop leftovers, as the recorder does (frames are datagrams)
-            mav.buf, mav.buf_index = bytearray(), 0
-            mav.expected_length = mavlink_dialect.HEADER_LEN_V1 + 2
-            ts = struct.pack(">Q", pub // 1000)
-            for m in msgs:
-                if m.get_msgId() < 0:
-                    continue
-                out.write(ts)
-                out.write(bytes(m.get_msgbuf()))
-                n += 1
-    os.replace(tmp, out_tlog)
-    return n
-
-
-_SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
-
-
-def _csv_name(topic: str) -> str:
-    name = _SAFE.sub("_", topic.strip("/").replace("/", "__")) or "root"
-    return name + ".csv"
-
-
-def _flatten(obj: Any, prefix: str, out: dict[str, Any]) -> None:
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            _flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            _flatten(v, f"{prefix}_{i}", out)
-    else:
-        out[prefix] = obj
-
-
-def _schema_columns(schema: Any) -> list[str]:
-    """Columns of a JSON-schema'd channel, in schema order (arrays flattened
-    with their maxItems, nested objects as a.b), so that every CSV of a
-    message type has the same header even if fields are missing (NaN)."""
-    if schema is None or schema.encoding != "jsonschema":
-        return []
-    try:
-        root = json.loads(schema.data)
-    except ValueError:
-        return []
-    cols: list[str] = []
-
-    def walk(node: Any, prefix: str) -> None:
-        for name, sub in (node.get("properties") or {}).items():
-            key = f"{prefix}.{name}" if prefix else name
-            t = sub.get("type")
-            if t == "object":
-                walk(sub, key)
-            elif t == "array" and isinstance(sub.get("maxItems"), int) and sub.get("maxItems") == sub.get("minItems"):
-                cols.extend(f"{key}_{i}" for i in range(sub["maxItems"]))
-            elif t == "array":
-                continue  # variable length: columns come from the data
-            else:
-                cols.append(key)
-
-    if isinstance(root, dict):
-        walk(root, "")
-    return cols
-
-
-def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict[str, str]:
-    """One CSV per JSON channel in ``out_dir``; returns {topic: csv path}.
-
-    File name: the topic with "/" -> "__" (``/gcs/tx/ATTITUDE`` ->
-    ``gcs__tx__ATTITUDE.csv``).  Columns: ``log_time_s`` (simulated time,
-    s), ``wall_time`` (publish time, Unix s), then the fields; nested objects
-    become ``a.b``, arrays ``name_0, name_1, ...``; null or missing (NaN
-    floats are left out of the JSON) is an empty cell.  Columns follow the
-    channel's JSON schema when it has one, plus any other keys seen; two
-    passes over the file, the first finds every channel's columns.
-    """
-    os.makedirs(out_dir, exist_ok=True)
-    is_json = lambda c: c.message_encoding == "json"  # noqa: E731
-    columns: dict[int, dict[str, None]] = {}
-    topics: dict[int, str] = {}
-    for schema, ch, msg in _iter_channel_messages(path, is_json):
-        row: dict[str, Any] = {}
-        try:
-            _flatten(json.loads(msg.data), "", row)
-        except ValueError:
-            continue
-        cols = columns.get(ch.id)
-        if cols is None:
-            cols = columns[ch.id] = dict.fromkeys(_schema_columns(schema))
-            topics[ch.id] = ch.topic
-        for k in row:
-            cols.setdefault(k, None)
-
-    files: dict[int, Any] = {}
-    writers: dict[int, Any] = {}
-    result: dict[str, str] = {}
-    used: set[str] = set()
-    try:
-        for cid, topic in topics.items():
-            name = _csv_name(topic)
-            while name in used:  # two topics sanitising to the same name
-                name = name[:-4] + "_.csv"
-            used.add(name)
-            fpath = os.path.join(out_dir, name)
-            fh = open(fpath, "w", newline="")
-            files[cid] = fh
-            w = csv.writer(fh)
-            w.writerow(["log_time_s", "wall_time", *columns[cid]])
-            writers[cid] = w
-            result[topic] = fpath
-        for _, ch, msg in _iter_channel_messages(path, is_json):
-            w = writers.get(ch.id)
-            if w is None:
-                continue
-            row = {}
-            try:
-                _flatten(json.loads(msg.data), "", row)
-            except ValueError:
-                continue
-            w.writerow(
-                [f"{msg.log_time / 1e9:.9f}", f"{msg.publish_time / 1e9:.6f}"]
-                + ["" if row.get(k) is None else row[k] for k in columns[ch.id]]
-            )
-    finally:
-        for fh in files.values():
-            fh.close()
-    return result
-
-
-# ---------------------------------------------------------------- replay
-
-
-def replay(
-    path: str | os.PathLike,
-    connection_string: str,
-    speed: float = 1.0,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    link: str = "gcs",
-    direction: str = "tx",
-    progress: Callable[[int, float], None] | None = None,
-    *,
-    source_system: int = 255,
-) -> int:
-    """Re-send the raw frames of one link/direction over a pymavlink connection.
-
-    Frames are spaced as recorded in *wall* time (publish_time), divided by
-    ``speed``; deadlines are absolute on ``time.monotonic`` so errors do not
-    accumulate.  ``start_s``/``end_s`` select by *simulated* time in seconds
-    since the first message of the file (``start_s <= t < end_s``).  Frames
-    are sent unchanged (``conn.write(raw)``; ``source_system`` is only the
-    connection's own id).  ``progress(frames_sent, log_time_s)`` is called
-    after each frame.  Returns the number of frames sent.
-    """
-    from pymavlink import mavutil
-
-    if speed <= 0:
-        raise ValueError("speed must be > 0")
-    info = check(path, require_complete=False)
-    t0 = info.start_ns or 0
-    start_ns = None if start_s is None else t0 + int(start_s * 1e9)
-    end_ns = None if end_s is None else t0 + int(end_s * 1e9)
-    conn = mavutil.mavlink_connection(connection_string, source_system=source_system)
-    sent = 0
-    try:
-        first_pub = None
-        mono0 = 0.0
-        for log_t, pub, _, _, raw in iter_frames(path, link, direction, start_ns, end_ns):
-            if first_pub is None:
-                first_pub, mono0 = pub, time.monotonic()
-            deadline = mono0 + (pub - first_pub) / 1e9 / speed
-            delay = deadline - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            conn.write(raw)
-            sent += 1
-            if progress is not None:
-                progress(sent, (log_t - t0) / 1e9)
-    finally:
-        conn.close()
-    return sent
