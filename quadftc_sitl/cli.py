@@ -53,7 +53,29 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return ap
 
 
+def _pipe_closed() -> int:
+    """stdout's reader went away (``quadftc log check F | head -1``): end quietly, as Unix
+    tools do.  stdout is pointed at /dev/null so the interpreter's final flush cannot raise
+    again; exit status 141 (128 + SIGPIPE), what a shell reports for a tool killed by it."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return 141
+
+
 def main(argv: list[str] | None = None) -> int:
+    try:
+        code = _main(argv)
+        sys.stdout.flush()   # here, not at exit, where a closed pipe would print a traceback
+        return code
+    except BrokenPipeError:
+        return _pipe_closed()
+
+
+def _main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     only = argv[0] if argv and argv[0] in COMMANDS else None
     ap = build_parser(only)

@@ -92,6 +92,8 @@ def _log_recover(args) -> int:
     except LogError as exc:
         _err("log recover", str(exc))
         return EXIT_UNUSABLE
+    except BrokenPipeError:
+        raise   # stdout closed: quadftc.cli ends quietly
     except OSError as exc:
         _err("log recover", f"{args.output}: {exc.strerror or exc}")
         return EXIT_UNUSABLE
@@ -135,6 +137,8 @@ def _replay(args) -> int:
     except LogError as exc:
         _err("replay", str(exc))
         return EXIT_UNUSABLE
+    except BrokenPipeError:
+        raise   # stdout closed: quadftc.cli ends quietly
     except (OSError, ValueError) as exc:
         _err("replay", f"{args.to}: {exc}")
         return EXIT_UNUSABLE
@@ -180,6 +184,8 @@ def _export(args) -> int:
     except LogError as exc:
         _err("export", str(exc))
         return EXIT_UNUSABLE
+    except BrokenPipeError:
+        raise   # stdout closed: quadftc.cli ends quietly
     except OSError as exc:
         _err("export", f"{exc.filename or ''}: {exc.strerror or exc}")
         return EXIT_UNUSABLE
@@ -222,6 +228,8 @@ def _report(args) -> int:
     try:
         compare.report(scenario, logs, out_dir=args.figures, json_path=args.json,
                        stream=sys.stdout, onsets=onsets)
+    except BrokenPipeError:
+        raise   # stdout closed: quadftc.cli ends quietly
     except (ValueError, OSError) as exc:  # e.g. NaN metrics of a very short flight, disk full
         _err("report", f"analysis failed: {type(exc).__name__}: {exc}")
         return 1
