@@ -23,7 +23,7 @@ from ..core.sim import build_controller, controller_step
 from ..core.wire import HilState, decode_motors, euler_to_quaternion, quaternion_to_euler, \
     state_is_finite
 from ..scenario import load_scenario, resolve_scenario
-from ..recording.jsonrow import internals_row
+from ..logrow import INTERNALS_FIXED, internals_row, row_schema as _row_schema
 from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
 from . import guard as link_guard
@@ -63,9 +63,8 @@ def gain_param_names(law) -> dict[str, str]:
 
 
 def row_schema(law) -> list[tuple[str, int]]:
-    fixed = [("t_s", 1), ("attitude", 3), ("reference", 3), ("error", 3), ("torque", 3),
-             ("thrust", 1), ("motors", 4)]
-    return fixed + [(k, len(v)) for k, v in law.internals().items()]
+    """The per-step row's layout (``logrow.STEP_FIELDS``, then the law's internals)."""
+    return _row_schema(law.internals())
 
 
 class ControllerNode(NodeBase):
@@ -85,7 +84,7 @@ class ControllerNode(NodeBase):
         self.schema = row_schema(self.law)
         self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
         self.row_json = internals_row(self.schema)
-        self.internal_keys = [k for k, _ in self.schema[7:]]
+        self.internal_keys = [k for k, _ in self.schema[len(INTERNALS_FIXED):]]
         self.target_every = max(1, int(round(1.0 / (ATTITUDE_TARGET_HZ * scenario.dt_s))))
         self.cache_time: int | None = None
         self.cache_controls = None
@@ -144,6 +143,7 @@ class ControllerNode(NodeBase):
         st = fc.last
         if self.record_internals:
             v = fc.vehicle
+            # in the order of logrow.STEP_FIELDS, then the law's internals
             vals = [obs.t_s, *obs.attitude, *st.reference, *st.error,
                     *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
             for vv in self.law.internals().values():

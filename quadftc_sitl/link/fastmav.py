@@ -25,7 +25,7 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..recording.fastdecode import crc16 as _crc16   # one CRC for the recorder and the sim link
+from ..mavcrc import crc16 as _crc16   # one CRC for the recorder and the sim link
 
 __all__ = ["FAST", "FastCodec", "SIM_CODECS", "decode_sim"]
 

@@ -41,7 +41,7 @@ RECORD_LEVELS = ("vehicle", "full", "off")
 # set by the first SIGINT/SIGTERM (install_interrupt_handlers): the driver stops at its next
 # wait, the children (which had the signal too, or get SIGTERM) stop, the file is finished
 INTERRUPTED = threading.Event()
-INTERNALS_TOPIC = "/controller/internals"
+from ..logrow import INTERNALS_TOPIC, internals_row, internals_schema
 
 
 class RecorderSink:
@@ -137,10 +137,8 @@ class Collector(threading.Thread):
     def _set_schema(self, s: dict) -> None:
         fields = [(name, int(n)) for name, n in s["fields"]]
         self.schema = fields
-        from ..recording.topics import internals_schema
         self.sink.rec.declare_json(INTERNALS_TOPIC, internals_schema(fields))
         self.row = struct.Struct("<%dd" % sum(n for _, n in fields))
-        from ..recording.jsonrow import internals_row
         self.template = internals_row(fields)
 
 

@@ -41,20 +41,7 @@ from .schemas import _base_type, _FLOAT_TYPES
 
 __all__ = ["FastSpec", "crc16", "fast_decoder", "spec_for"]
 
-try:
-    from fastcrc.crc16 import mcrf4xx as crc16  # what pymavlink uses when it is there
-except ImportError:  # pragma: no cover - fastcrc comes with pymavlink
-    from pymavlink.generator.mavcrc import x25crc as _x25
-
-    def crc16(data: Any, initial: int | None = None) -> int:
-        """MAVLink's CRC-16/MCRF4XX of ``data``, continuing from ``initial``."""
-        c = _x25()
-        if initial is not None:
-            c.crc = initial
-        c.accumulate(bytes(data))
-        return c.crc
-
-
+from ..mavcrc import crc16  # one CRC for the recorder and the sim link
 
 SETUP_SIGNING_ID = 256
 _esc = json.encoder.encode_basestring_ascii  # what json.dumps uses (ensure_ascii=True)

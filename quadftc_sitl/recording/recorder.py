@@ -70,7 +70,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink_dialect
 
 from .fastdecode import fast_decoder
-from .jsonrow import JsonRow
+from ..logrow import JsonRow
 from .mcapwriter import FastWriter
 from .topics import FAULTS_TOPIC
 from .schemas import message_schema_bytes, message_to_json, schema_name

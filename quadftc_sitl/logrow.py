@@ -1,0 +1,106 @@
+"""The per-step row of ``/controller/internals``: its fields, defined once, and its JSON.
+
+Neutral ground (no heavy imports, nothing from ``link/`` or ``recording/``): the controller
+process lays its rows out from :data:`STEP_FIELDS` (:func:`row_schema`) and formats them with
+:class:`JsonRow`; ``quadftc run`` declares the channel with :func:`internals_schema`; the
+flight-log reader (``recording.flightlog``) tells the fixed fields from the law's internals by
+:data:`INTERNALS_FIXED`.  Adding a logged field: one entry in :data:`STEP_FIELDS`, and its
+value where the controller builds the row (``link/controller_node.py``, in this order).
+"""
+from __future__ import annotations
+
+import json
+
+__all__ = ["DOC", "INTERNALS_FIXED", "INTERNALS_TOPIC", "JsonRow", "SCALARS", "STEP_FIELDS",
+           "internals_row", "internals_schema", "row_schema"]
+
+INTERNALS_TOPIC = "/controller/internals"
+
+# (name, size, scalar, description): the fields of every row, before the law's internals
+STEP_FIELDS = (
+    ("t_s", 1, True, "simulated time of the state this step answers (s)"),
+    ("attitude", 3, False, "roll, pitch, yaw as the controller saw them (rad, paper frame)"),
+    ("reference", 3, False, "desired roll, pitch, yaw (rad)"),
+    ("error", 3, False, "attitude - reference, yaw wrapped (rad)"),
+    ("torque", 3, False, "commanded U_phi, U_theta, U_psi (N m)"),
+    ("thrust", 1, True, "commanded U_T (N)"),
+    ("motors", 4, False, "motor commands u_1..u_4 as the plant receives them"),
+)
+INTERNALS_FIXED = tuple(f[0] for f in STEP_FIELDS)
+# these fields are JSON numbers, every other one a list (of 1 too)
+SCALARS = tuple(f[0] for f in STEP_FIELDS if f[2])
+DOC = {f[0]: f[3] for f in STEP_FIELDS}
+DOC.update({
+    "s": "sliding variable per axis", "eta_hat": "switching-gain estimate per axis",
+    "h_hat": "estimate of h = I / gamma per axis", "w_norm": "|W| of the RBF weights per axis",
+    "k_hat": "ASMC adaptive gain per axis",
+})
+
+
+def row_schema(internals: dict) -> list[tuple[str, int]]:
+    """[(name, n)] of a row: :data:`STEP_FIELDS`, then the law's ``internals()`` in order."""
+    return [(f[0], f[1]) for f in STEP_FIELDS] + [(k, len(v)) for k, v in internals.items()]
+
+
+class JsonRow:
+    """JSON of a row of floats with a fixed layout, e.g. the controller's per-step internals.
+
+    ``layout``: [(key, n)], n = None for a scalar, else a list of n values; ``values``: the
+    flat tuple of floats.  :meth:`encode` fills a ``%``-template made once
+    (``{"t_s":%r,"attitude":[%r,%r,%r],...}``): ``json`` writes a float as ``float.__repr__``,
+    so the bytes are those of ``FlightRecorder.json(topic, as_dict(values))``, without building
+    the dict or walking it (the floats' repr is most of what is left).  JSON has no NaN/inf: a row holding one gives None (the caller takes the slow
+    path, which writes null as ``json()`` does).
+    """
+
+    def __init__(self, layout: list[tuple[str, int | None]]) -> None:
+        self.layout = [(str(k), None if n is None else int(n)) for k, n in layout]
+        parts = []
+        for key, n in self.layout:
+            item = "%r" if n is None else "[" + ",".join(["%r"] * n) + "]"
+            parts.append(json.dumps(key) + ":" + item)
+        self.template = "{" + ",".join(parts) + "}"
+        self.size = sum(1 if n is None else n for _, n in self.layout)
+
+    def encode(self, values: tuple) -> bytes | None:
+        s = sum(values)
+        if s - s:   # NaN: a NaN or an inf among the values (or an overflow: slow path, same result)
+            return None
+        return (self.template % values).encode()
+
+    def as_dict(self, values: tuple) -> dict:
+        out, i = {}, 0
+        for key, n in self.layout:
+            if n is None:
+                out[key] = values[i]
+                i += 1
+            else:
+                out[key] = list(values[i:i + n])
+                i += n
+        return out
+
+
+def internals_row(fields) -> JsonRow:
+    """The ``/controller/internals`` row for the controller's schema ``[(name, n)]``."""
+    return JsonRow([(name, None if name in SCALARS else int(n)) for name, n in fields])
+
+
+def _number_array(n: int, doc: str) -> dict:
+    return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,
+            "description": doc}
+
+
+def internals_schema(fields) -> dict:
+    """JSON Schema of the ``/controller/internals`` rows for a law's ``[(name, n)]`` layout.
+
+    Single-string types and ``items`` of one type, as Foxglove's schema reader wants (see
+    ``recording.schemas``), so its Plot panel can plot ``/controller/internals.s[0]``.
+    """
+    props = {}
+    for name, n in fields:
+        doc = DOC.get(name, name)
+        props[name] = ({"type": "number", "description": doc} if name in SCALARS
+                       else _number_array(int(n), doc))
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": "quadftc.controller.internals", "type": "object",
+            "properties": props, "required": [name for name, _ in fields]}
