@@ -322,3 +322,34 @@ def test_replay_live_serves_the_scene(flight):
     assert {t: c["schemaName"] for t, c in got["channels"].items() if t in TOPICS} == TOPICS
     assert got["counts"].get("/vehicle/pose", 0) >= 80, got["counts"]
     assert got["counts"].get("/controller/internals", 0) >= 80
+
+
+def test_vehicle_live(tmp_path):
+    """``quadftc vehicle --live`` with a controller process: the vehicle's state reaches a
+    Foxglove client as transforms and the scene."""
+    from _fgclient import collect_sync
+    port = _free_tcp_port()
+    v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",
+                          "udpin:127.0.0.1:0", "--gcs", "none", "--cmd", "none", "--realtime",
+                          "--quiet", "--live", f"127.0.0.1:{port}"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         stdin=subprocess.DEVNULL)
+    c = None
+    try:
+        urls = dict(kv.split("=", 1) for kv in v.stdout.readline().split()[1:])
+        c = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "controller", "--law",
+                              "smc", "--sim", urls["sim"].replace("udpin:", "udpout:"),
+                              "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             stdin=subprocess.DEVNULL)
+        got = collect_sync(f"ws://127.0.0.1:{port}", seconds=3.0)
+    finally:
+        for p in (c, v):
+            if p is not None:
+                p.terminate()
+        err = v.communicate(timeout=20)[1]
+        if c is not None:
+            c.wait(timeout=20)
+    assert "Traceback" not in err, err
+    assert got["channels"]["/tf"]["schemaName"] == "foxglove.FrameTransform", got["channels"]
+    assert got["counts"].get("/vehicle/scene", 0) >= 1 and got["counts"].get("/tf", 0) >= 20
+    _check_message("foxglove.FrameTransform", got["first"]["/tf"])

@@ -900,6 +900,10 @@ def add_vehicle_args(p) -> None:
     p.add_argument("--no-record-frames", dest="record_frames", action="store_false",
                    help=argparse_suppress())   # count frames, do not forward them
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
+                   metavar="HOST:PORT",
+                   help="serve Foxglove's 3D and Log channels over its WebSocket protocol "
+                        "(default 127.0.0.1:8765)")
     add_vehicle_link_args(p)
 
 
@@ -914,6 +918,9 @@ def main(args) -> int:
         print("quadftc vehicle: --speed must be in [0.01, 1000]", file=sys.stderr)
         return 2
     tap = tap_from_fd(args.record_fd, frames=args.record_frames)
+    if args.live is not None:   # the only hook: the recording side watches the tap's frames
+        from ..recording.live import live_tap
+        tap = live_tap(tap, args.live, [(m.x_m, m.y_m) for m in scenario.vehicle.motors])
     gcs = []
     if args.gcs and args.gcs != "none":
         gcs.append((args.gcs, "gcs", True))

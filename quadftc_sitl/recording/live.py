@@ -124,3 +124,53 @@ class LiveServer:
             self.server.stop()
         except Exception:
             pass
+
+
+def live_tap(tap, address: str | None, motors, quiet: bool = False):
+    """``quadftc vehicle --live``: a :class:`~quadftc_sitl.link.transport.Tap` that does what
+    ``tap`` does and also serves the well-known channels (and ``/vehicle/faults``) from the
+    frames the vehicle sends and receives, as the recorder would write them."""
+    from ..link.transport import DIRS, LINKS, Tap
+    from .fastdecode import fast_decoder
+    from .topics import FAULTS_SCHEMA, FAULTS_TOPIC
+    from .wellknown import TOPICS, FrameWatch, SceneView, schema_bytes
+    import json
+
+    server = LiveServer(address, quiet=quiet)
+    for topic, name in TOPICS.items():
+        server.schemas[topic] = (name, schema_bytes(name))
+    server.schemas[FAULTS_TOPIC] = (FAULTS_SCHEMA["title"],
+                                    json.dumps(FAULTS_SCHEMA).encode())
+    watch = FrameWatch(SceneView(motors, server.offer))
+    table = {(LINKS.index(k[0]), DIRS.index(k[1])): v for k, v in watch.watch.items()}
+    decode = fast_decoder()
+
+    class LiveTap(Tap):
+        def frame(self, link, direction, sim_ns, data):
+            Tap.frame(self, link, direction, sim_ns, data)
+            w = table.get((link, direction))
+            if w and len(data) > 9 and data[0] == 0xFD:
+                cb = w.get(data[7] | (data[8] << 8) | (data[9] << 16))
+                if cb is not None:
+                    r = decode(bytes(data))
+                    if r is not None:
+                        try:
+                            cb(r[2], sim_ns)
+                        except Exception:
+                            server.errors += 1
+
+        def json(self, topic, obj, sim_ns):
+            Tap.json(self, topic, obj, sim_ns)
+            if topic == FAULTS_TOPIC:
+                server.offer(topic, json.dumps(obj).encode(), sim_ns)
+                watch.faults(obj, sim_ns)
+
+        def close(self, stats=None):
+            try:
+                Tap.close(self, stats)
+            finally:
+                server.close()
+
+    out = LiveTap(tap.sock, tap.flush_interval_s, frames=tap.frames)
+    out.server = server
+    return out
