@@ -353,3 +353,31 @@ def test_vehicle_live(tmp_path):
     assert got["channels"]["/tf"]["schemaName"] == "foxglove.FrameTransform", got["channels"]
     assert got["counts"].get("/vehicle/scene", 0) >= 1 and got["counts"].get("/tf", 0) >= 20
     _check_message("foxglove.FrameTransform", got["first"]["/tf"])
+
+
+def test_layout_refers_to_what_a_recording_has(flight):
+    """docs/foxglove-layout.json: valid JSON, every panel in the layout tree configured, and
+    every topic, field path and frame it names present in a recording."""
+    layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
+    cfg = layout["configById"]
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert sorted(leaves(layout["layout"])) == sorted(cfg)
+    with open(flight, "rb") as fh:
+        reader = make_reader(fh)
+        first = {}
+        for _, ch, m in reader.iter_messages():
+            first.setdefault(ch.topic, json.loads(m.data) if ch.message_encoding == "json"
+                             else None)
+    for pid, c in cfg.items():
+        for p in c.get("paths", []):
+            topic, _, path = p["value"].partition(".")
+            field, idx = re.fullmatch(r"(\w+)\[(\d+)\]", path).groups()
+            assert topic in first, p
+            assert isinstance(first[topic][field][int(idx)], float | int), p
+        for topic in c.get("topics", {}):
+            assert topic in first, topic
+    assert cfg["RosOut!log"]["topicToRender"] in first
+    tf = {d["child_frame_id"] for d in [first["/tf"]]} | {"world", "reference", "base_link"}
+    assert cfg["3D!vehicle"]["followTf"] in tf
