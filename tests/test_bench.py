@@ -41,10 +41,14 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     assert all(v > 0 for v in rss.values())
     for k in ("short", "long"):
         assert all(v > 0 for v in res["memory"][k]["peak_rss_mib"].values())
+    # 8 Foxglove: well-known channels off/on, live server with one client
+    assert res["ab_wellknown"]["before"]["steps_per_s"] > 0
+    live = res["ab_live"]["now"]["live"]
+    assert live["subscriptions"] >= 1 and live["client"]["counts"], live
     # the table has every row and the verdict column
     for label in ("1 raw UDP round trip, spinning", "2 lockstep SITL + MCAP",
                   "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
                   "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
-                  "met?"):
+                  "8 + well-known channels", "8 + --live, one client", "met?"):
         assert label in p.stdout, label

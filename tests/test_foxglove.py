@@ -199,7 +199,7 @@ def test_live_run_with_a_real_client(tmp_path):
     """``quadftc run --realtime --live``: a WebSocket client does the handshake, sees the
     channels advertised with the recording's schema names, subscribes and gets the 3D and data
     channels at their viewing rates; the MCAP of the same flight has the same names."""
-    from _fgclient import collect_sync
+    from quadftc_sitl.recording.wsclient import collect_sync
     from _sitl import write_scenario
     sc = write_scenario(tmp_path, duration=3.0, fault_t=1.0)
     port = _free_tcp_port()
@@ -241,7 +241,7 @@ def test_live_stalled_client_does_not_stall_lockstep(tmp_path):
     """A client that subscribes to everything and then never reads: the lockstep flight still
     runs to its end and its file is complete."""
     import threading
-    from _fgclient import collect_sync
+    from quadftc_sitl.recording.wsclient import collect_sync
     from _sitl import write_scenario
     sc = write_scenario(tmp_path, duration=4.0, fault_t=1.0)
     port = _free_tcp_port()
@@ -309,7 +309,7 @@ def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
 
 
 def test_replay_live_serves_the_scene(flight):
-    from _fgclient import collect_sync
+    from quadftc_sitl.recording.wsclient import collect_sync
     port = _free_tcp_port()
     p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "replay", str(flight),
                           "--to", "udpout:127.0.0.1:9", "--speed", "1", "--live",
@@ -327,7 +327,7 @@ def test_replay_live_serves_the_scene(flight):
 def test_vehicle_live(tmp_path):
     """``quadftc vehicle --live`` with a controller process: the vehicle's state reaches a
     Foxglove client as transforms and the scene."""
-    from _fgclient import collect_sync
+    from quadftc_sitl.recording.wsclient import collect_sync
     port = _free_tcp_port()
     v = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", "--sim",
                           "udpin:127.0.0.1:0", "--gcs", "none", "--cmd", "none", "--realtime",

@@ -28,6 +28,9 @@ Figures:
     FlightLog and report afterwards (VmHWM reset with /proc/self/clear_refs); and memory
     flatness: a 1-minute flight vs a long one (as long as fits the budget, up to 10 min),
     recording on, each process within 10 %
+ 8. Foxglove: the well-known channels (recorded by default) against the same flight without
+    them, and ``--live`` with one WebSocket client subscribed against no live server
+    (``foxglove_figures``: pairs of 10 s flights, alternated, best of each)
 """
 from __future__ import annotations
 
@@ -226,8 +229,11 @@ def flight_child(spec: dict) -> dict:
     path = Path(spec["scenario"])
     sc = load_scenario(path)
     out = Path(spec["out"])
+    live, client = _live_client() if spec.get("live_client") else (None, None)
+    Flight.well_known = spec.get("well_known", True)
     f = Flight(path, sc, spec.get("law", LAW), "tuned", out, steps=spec.get("steps"), quiet=True,
-               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"])
+               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"],
+               live=live)
     mcap = f.fly()
     st = f.stats
     res = dict(f.result)
@@ -235,6 +241,13 @@ def flight_child(spec: dict) -> dict:
     res["mcap"] = str(mcap)
     res["resends"] = st["vehicle"].get("resends")
     res["errors"] = st.get("errors", [])
+    if live is not None:
+        res["live"] = live.stats()
+        live.close()
+        try:
+            res["live"]["client"] = json.loads(client.communicate(timeout=30)[0].splitlines()[-1])
+        except Exception as e:   # the figure is the flight's speed; the client's counts are a check
+            res["live"]["client"] = {"error": repr(e)}
     res["peak_rss_mib"] = {
         "vehicle": st["vehicle"].get("max_rss_kib", 0) / 1024,
         "controller": st["controller"].get("max_rss_kib", 0) / 1024,
@@ -262,11 +275,29 @@ def flight_child(spec: dict) -> dict:
     return res
 
 
+def _live_client():
+    """A LiveServer on a free port and one Foxglove WebSocket client in its own process
+    (``recording.wsclient``), connected before the flight; it subscribes to every channel as
+    it is advertised and reads until the server closes."""
+    from quadftc_sitl.recording.live import LiveServer
+    live = LiveServer("127.0.0.1:0", quiet=True)
+    client = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.recording.wsclient",
+                               live.url, "900"], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    line = client.stdout.readline()
+    if "CONNECTED" not in line:
+        raise RuntimeError(f"bench live client did not connect: {line!r}")
+    return live, client
+
+
 def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = None,
-             spin_us: float = 200.0, codec: str = "fast", report: bool = False) -> dict:
+             spin_us: float = 200.0, codec: str = "fast", report: bool = False,
+             well_known: bool = True, live_client: bool = False) -> dict:
     """One flight through ``flight_child`` in a fresh Python process."""
-    spec = {"scenario": str(scenario), "out": str(workdir / f"{record}-{codec}-{spin_us:g}"),
-            "record": record, "steps": steps, "spin_us": spin_us, "report": report}
+    tag = ("" if well_known else "-nowk") + ("-live" if live_client else "")
+    spec = {"scenario": str(scenario),
+            "out": str(workdir / f"{record}-{codec}-{spin_us:g}{tag}"),
+            "record": record, "steps": steps, "spin_us": spin_us, "report": report,
+            "well_known": well_known, "live_client": live_client}
     env = dict(os.environ, QUADFTC_SIM_CODEC=codec)
     p = subprocess.run([sys.executable, __file__, "--flight-child", json.dumps(spec)], env=env,
                        capture_output=True, text=True, timeout=600)
@@ -346,13 +377,35 @@ def rows(res: dict) -> list[tuple]:
     return out
 
 
+def foxglove_rows(res: dict) -> list[tuple]:
+    """Figure 8: Foxglove's well-known channels and the live server, each against the same
+    flight without it, flown as a pair right after each other (``ab_wellknown``, ``ab_live``)."""
+    out = []
+    if "ab_wellknown" in res:
+        a, b = res["ab_wellknown"]["before"], res["ab_wellknown"]["now"]
+        cost = 1 - b["steps_per_s"] / a["steps_per_s"]
+        out.append(("8 + well-known channels (/tf, scene, log)",
+                    f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} (without)",
+                    f"cost {cost * 100:.1f} %", "<= 5 %", cost <= 0.05))
+    if "ab_live" in res:
+        a, b = res["ab_live"]["before"], res["ab_live"]["now"]
+        cost = 1 - b["steps_per_s"] / a["steps_per_s"]
+        cl = b.get("live", {}).get("client", {}).get("counts", {})
+        out.append(("8 + --live, one client subscribed",
+                    f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} (no --live)",
+                    f"cost {cost * 100:.1f} %", "<= 5 %", cost <= 0.05))
+        out.append(("8   the client got", f"{sum(cl.values())} messages on {len(cl)} topics",
+                    "", "", "", None))
+    return out
+
+
 def table(res: dict) -> str:
     m = res["machine"]
     head = (f"quadftc-sitl benchmark  ({m['system']}, {m['cpus']} cpus, Python {m['python']})"
             + ("  [--quick: figures not meaningful]" if res.get("quick") else ""))
     r = [("figure", "value", "baseline", "ratio", "target", "met?")] + [
         (a, b, c, d, e, "" if f is None else ("yes" if f else "NO")) for a, b, c, d, e, f in
-        rows(res)]
+        rows(res) + foxglove_rows(res)]
     w = [max(len(str(x[i])) for x in r) for i in range(6)]
     lines = [head, ""]
     for i, x in enumerate(r):
@@ -362,6 +415,25 @@ def table(res: dict) -> str:
     lines.append("")
     lines.append("stages (wall s): " + ", ".join(f"{k} {v:.1f}" for k, v in res["stages_s"]))
     return "\n".join(lines)
+
+
+def foxglove_figures(res: dict, stages: list, scenario: Path, work: Path, steps: int,
+                     pairs: int = 2) -> None:
+    """Figure 8: the well-known channels off / on, and no live server / live server with one
+    client, as pairs of same-length flights alternated ``pairs`` times (best of each side),
+    so a machine that slows down mid-run hits both."""
+    for key, off, on in (("wellknown", dict(well_known=False), dict()),
+                         ("live", dict(), dict(live_client=True))):
+        t0 = time.perf_counter()
+        print(f"[bench] A/B {key} ...", file=sys.stderr, flush=True)
+        best = {"before": None, "now": None}
+        for _ in range(pairs):
+            for side, kw in (("before", off), ("now", on)):
+                r = lockstep(scenario, work, "vehicle", steps, **kw)
+                if best[side] is None or r["steps_per_s"] > best[side]["steps_per_s"]:
+                    best[side] = r
+        res[f"ab_{key}"] = best
+        stages.append((f"ab_{key}", time.perf_counter() - t0))
 
 
 def main(argv=None) -> int:
@@ -408,6 +480,7 @@ def main(argv=None) -> int:
             var = lockstep(full, work, kw.pop("record", "vehicle"), ab, **kw)
             res[f"ab_{key}"] = {"before": var, "now": ref}
             stages.append((f"ab_{key}", time.perf_counter() - t0))
+        foxglove_figures(res, stages, full, work, ab, pairs=1 if q else 2)
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0
         rtf = res["lockstep_recorded"]["real_time_factor"]

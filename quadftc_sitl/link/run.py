@@ -175,6 +175,7 @@ class Flight:
     """One law on one scenario: two child processes, the driver, the recorder."""
 
     link_options: LinkOptions | None = None   # signing, impairment, timeouts (link/options.py)
+    well_known = True   # Foxglove's 3D/Log channels in the recording (off: tools/bench.py's A/B)
 
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
@@ -251,7 +252,8 @@ class Flight:
         self.out.mkdir(parents=True, exist_ok=True)
         path = self.out / f"{self.law}.mcap"
         from ..recording.wellknown import motors_of
-        rec = FlightRecorder(path, flush_interval_s=1.0, motors=motors_of(sc.vehicle),
+        rec = FlightRecorder(path, flush_interval_s=1.0,
+                             motors=motors_of(sc.vehicle) if self.well_known else None,
                              live=self.live)
         if self.live is not None:
             self.live.reset(rec.schemas)

@@ -55,8 +55,19 @@ class LiveServer:
         self._fg = foxglove
         self.host, port = parse_address(address)
         self.context = foxglove.Context()
+        self.subscriptions = 0
+        live = self
+
+        class _Listener:
+            def on_subscribe(self, client, channel):
+                live.subscriptions += 1
+
+            def on_unsubscribe(self, client, channel):
+                live.subscriptions -= 1
+
         self.server = foxglove.start_server(name=name, host=self.host, port=port,
-                                            context=self.context, message_backlog_size=backlog)
+                                            context=self.context, message_backlog_size=backlog,
+                                            server_listener=_Listener())
         self.port = self.server.port
         self.schemas = schemas if schemas is not None else {}
         self.period_ns = int(1e9 / rate_hz)
@@ -117,7 +128,8 @@ class LiveServer:
 
     def stats(self) -> dict:
         return {"url": self.url, "sent": self.sent, "thinned": self.thinned,
-                "errors": self.errors, "channels": len(self.channels)}
+                "errors": self.errors, "channels": len(self.channels),
+                "subscriptions": self.subscriptions}
 
     def close(self) -> None:
         try:

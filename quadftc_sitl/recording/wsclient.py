@@ -1,4 +1,6 @@
-"""A minimal Foxglove WebSocket client for the tests (the ``websockets`` package): handshake
+"""A minimal Foxglove WebSocket client (the ``websockets`` package, a test dependency), for the
+tests and ``tools/bench.py``; ``python -m quadftc_sitl.recording.wsclient ws://127.0.0.1:8765
+10`` prints what a flight serves in 10 s.  It does the handshake
 (subprotocol ``foxglove.sdk.v1``, what the official SDK's server speaks; the older
 ``foxglove.websocket.v1`` is offered too), serverInfo, advertise, subscribe, and messageData
 frames (opcode 1: subscription id u32, log time u64, payload) counted per topic."""
@@ -26,12 +28,14 @@ async def _connect(url: str, deadline: float):
 
 
 async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
-                  read: bool = True) -> dict:
+                  read: bool = True, on_connect=None) -> dict:
     """Connect, subscribe to every channel as it is advertised, read for ``seconds`` (or until
     the server goes away). Returns {"server": serverInfo, "channels": {topic: advertised
     channel}, "counts": {topic: n}, "first": {topic: payload}, "times": {topic: [log ns]}}.
     ``read=False``: subscribe, then never read again (a stalled client)."""
     ws = await _connect(url, time.monotonic() + connect_timeout)
+    if on_connect is not None:
+        on_connect()
     out = {"subprotocol": ws.subprotocol, "server": None, "channels": {}, "counts": {},
            "first": {}, "times": {}}
     subs: dict[int, str] = {}
@@ -76,3 +80,19 @@ async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
 
 def collect_sync(url: str, seconds: float, **kw) -> dict:
     return asyncio.run(collect(url, seconds, **kw))
+
+
+def _main(argv: list[str]) -> int:
+    import sys
+    url = argv[0] if argv else "ws://127.0.0.1:8765"
+    seconds = float(argv[1]) if len(argv) > 1 else 10.0
+    got = collect_sync(url, seconds, on_connect=lambda: print("CONNECTED", flush=True))
+    print(json.dumps({"subprotocol": got["subprotocol"], "counts": got["counts"],
+                      "schemas": {t: c.get("schemaName") for t, c in got["channels"].items()}}),
+          flush=True)
+    return 0 if got["server"] else 1
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(_main(sys.argv[1:]))
