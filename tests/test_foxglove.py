@@ -381,3 +381,49 @@ def test_layout_refers_to_what_a_recording_has(flight):
     assert cfg["RosOut!log"]["topicToRender"] in first
     tf = {d["child_frame_id"] for d in [first["/tf"]]} | {"world", "reference", "base_link"}
     assert cfg["3D!vehicle"]["followTf"] in tf
+
+
+def test_view_templates_are_json_dumps():
+    """The /tf and /vehicle/pose bytes (formatted from templates) are json.dumps' bytes."""
+    out = []
+    view = SceneView(MOTORS, lambda t, p, ns: out.append((t, p)))
+    view.reference_q((0.9, 0.1, -0.2, 0.3))
+    view.state(1_234_567_891, (0.8, 0.1, 0.2, -0.3), (1.5, -2.25, 10.0 / 3))
+    for t, p in out:
+        if t == "/tf":
+            d = json.loads(p)
+            assert p == json.dumps(view._tf(d["child_frame_id"], view.attitude if
+                                            d["child_frame_id"] == "base_link" else
+                                            view.reference, 1_234_567_891),
+                                   separators=(",", ":")).encode()
+        elif t == "/vehicle/pose":
+            assert p == json.dumps(view._pose(1_234_567_891), separators=(",", ":")).encode()
+    assert {t for t, _ in out} == {"/tf", "/vehicle/pose", "/vehicle/scene"}
+
+
+def test_bad_input_never_costs_data(tmp_path):
+    """NaN states and targets, a broken fault record: the well-known channels skip them, the
+    recorder counts no internal error and keeps every frame."""
+    from pymavlink.dialects.v20 import common as m
+    from quadftc_sitl.recording.logtools import check
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    nan = float("nan")
+    path = tmp_path / "bad.mcap"
+    with FlightRecorder(path, motors=MOTORS) as rec:
+        for k in range(200):
+            q = [nan, 0, 0, 0] if k % 3 == 0 else [1, 0, 0, 0]
+            rec.frame("sim", "tx", bytes(m.MAVLink_hil_state_quaternion_message(
+                k * 1000, q, 0, 0, 0, 473977420, 85455940, 498000, 0, 0, 0, 0, 0, 0, 0, 0
+            ).pack(mav)), k * 1_000_000)
+            rec.frame("sim", "rx", bytes(m.MAVLink_attitude_target_message(
+                k, 0, [nan, nan, 0, 0], 0, 0, 0, 0.5).pack(mav)), k * 1_000_000)
+        rec.json("/vehicle/faults", {"t_s": 0.0, "loss": ["x", None]}, 0)
+        rec.json("/vehicle/faults", {"t_s": 0.0, "loss": [nan, 0, 0, 0]}, 0)
+        rec.json("/vehicle/faults", {"t_s": 0.0}, 0)
+        assert rec.internal_errors == 0
+    res = check(path)
+    assert res.channel_counts["/sim/tx/raw"] == 200 and res.channel_counts["/sim/rx/raw"] == 200
+    assert 0 < res.channel_counts["/vehicle/pose"] <= 200 // 20 + 1
+    with open(path, "rb") as fh:
+        for schema, ch, msg in make_reader(fh).iter_messages(topics=list(TOPICS)):
+            _check_message(schema.name, msg.data, schema.data)

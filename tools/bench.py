@@ -241,6 +241,7 @@ def flight_child(spec: dict) -> dict:
     res["mcap"] = str(mcap)
     res["resends"] = st["vehicle"].get("resends")
     res["errors"] = st.get("errors", [])
+    res["collector_cpu_s"] = st.get("collector_cpu_s", {})   # the recorder's CPU, per child
     if live is not None:
         res["live"] = live.stats()
         live.close()

@@ -87,6 +87,7 @@ class Collector(threading.Thread):
         self.sock, self.process, self.sink = sock, process, sink
         self.schema = None
         self.frames = 0
+        self.cpu_s = 0.0
 
     def run(self) -> None:
         sink, rec = self.sink, self.sink.rec
@@ -131,6 +132,7 @@ class Collector(threading.Thread):
         except Exception as e:   # keep what was recorded; say what went wrong
             sink.errors.append(f"{self.process} collector: {e!r}")
         finally:
+            self.cpu_s = time.thread_time()   # this thread's CPU: the recorder's cost
             with sink.lock:
                 sink.hello_event.notify_all()
 
@@ -353,6 +355,7 @@ class Flight:
                   "driver": {"counts": self.driver_counts,
                              "frames_recorded": self.driver_frames_recorded},
                   "run": self.result,
+                  "collector_cpu_s": {c.process: round(c.cpu_s, 4) for c in self.collectors},
                   "errors": self.sink.errors,
                   "exit_codes": {k: p.returncode for k, p in self.procs.items()}}
             self.stats = st

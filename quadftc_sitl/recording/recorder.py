@@ -243,9 +243,13 @@ class FlightRecorder:
     def _watched(self, cb, payload: bytes, log_time_ns: int) -> None:
         try:
             cb(payload, log_time_ns)
-        except OSError as exc:
-            self._failed(exc)
         except Exception as exc:   # a view bug must never cost the flight's data
+            self._watch_error(exc)
+
+    def _watch_error(self, exc: BaseException) -> None:
+        if isinstance(exc, OSError):
+            self._failed(exc)
+        else:
             self._internal_error(exc)
 
     # ------------------------------------------------------------ channels
@@ -540,7 +544,10 @@ class FlightRecorder:
                             self.live.offer(ch[1], r[2], log_time_ns)
                         cb = ln.watch.get(r[0].msgid)
                         if cb is not None:
-                            self._watched(cb, r[2], log_time_ns)
+                            try:
+                                cb(r[2], log_time_ns)
+                            except Exception as exc:   # never costs the flight's data
+                                self._watch_error(exc)
                         now = time.monotonic()
                         if now - self._last_flush >= self.flush_interval_s:
                             try:

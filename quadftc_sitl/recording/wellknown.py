@@ -14,8 +14,8 @@ controller send nothing extra:
     entity ``vehicle`` in ``base_link``: a body, four arms and four rotors at their positions
     from the vehicle file, each rotor coloured by its current loss (green healthy, red dead,
     in between mixed); entity ``reference`` in ``reference``: the same outline as a ghost.
-    Frame-locked, so they follow the transforms; re-published at :data:`SCENE_HZ` and on every
-    change of a loss (seeking in a recording finds a recent one).
+    Frame-locked, so they follow the transforms; sent on every change of a loss and re-sent at
+    :data:`SCENE_HZ` (a client that connects late, or a seek, finds a recent one).
 ``/log`` (``foxglove.Log``)
     every STATUSTEXT the vehicle sends its ground stations (the controller's are relayed
     through it), chunked texts joined, severity mapped (:data:`LOG_LEVEL`).
@@ -44,7 +44,7 @@ from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, _DEG_PER_M_EAST, _DEG_PER_M_NO
 __all__ = ["LOG_LEVEL", "SCHEMAS", "TOPICS", "SceneView", "ned_to_world", "quat_ned_to_world"]
 
 VIEW_HZ = 50.0
-SCENE_HZ = 10.0
+SCENE_HZ = 1.0   # the scene only changes with a loss (then it is sent at once): a keep-alive
 WORLD, BODY, REFERENCE = "world", "base_link", "reference"
 TF_TOPIC, POSE_TOPIC, SCENE_TOPIC, LOG_TOPIC = "/tf", "/vehicle/pose", "/vehicle/scene", "/log"
 TOPICS = {TF_TOPIC: "foxglove.FrameTransform", POSE_TOPIC: "foxglove.PoseInFrame",
@@ -201,6 +201,10 @@ def loss_color(loss: float, alpha: float = 1.0) -> dict:
 
 
 _IDENTITY = (1.0, 0.0, 0.0, 0.0)
+_TF = ('{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":"' + WORLD + '","child_frame_id":"%s",'
+       '"translation":{"x":%r,"y":%r,"z":%r},"rotation":{"x":%r,"y":%r,"z":%r,"w":%r}}')
+_POSE = ('{"timestamp":{"sec":%d,"nsec":%d},"frame_id":"' + WORLD + '","pose":{"position":'
+         '{"x":%r,"y":%r,"z":%r},"orientation":{"x":%r,"y":%r,"z":%r,"w":%r}}}')
 
 
 class SceneView:
@@ -253,11 +257,16 @@ class SceneView:
             self._scene(ns)
 
     def state_from_hil(self, ns: int, d: dict) -> None:
-        """From the JSON of a HIL_STATE_QUATERNION (lat/lon/alt back to the local frame)."""
+        """From the JSON of a HIL_STATE_QUATERNION (lat/lon/alt back to the local frame).
+        A state with a NaN (its JSON leaves the field out or holds null) is not shown."""
+        q = d.get("attitude_quaternion")
+        if not isinstance(q, list) or len(q) != 4 or None in q or \
+                not all(isinstance(d.get(k), int) for k in ("lat", "lon", "alt")):
+            return
         n = (d["lat"] * 1e-7 - HOME_LAT_DEG) / _DEG_PER_M_NORTH
         e = (d["lon"] * 1e-7 - HOME_LON_DEG) / _DEG_PER_M_EAST
         up = d["alt"] / 1000.0 - HOME_ALT_M
-        self.state(ns, d["attitude_quaternion"], (n, -e, up))
+        self.state(ns, q, (n, -e, up))
 
     def reference_q(self, q_ned) -> None:
         """The reference attitude, as ATTITUDE_TARGET carries it (NED/FRD quaternion)."""
@@ -266,7 +275,12 @@ class SceneView:
             self.reference = q
 
     def set_loss(self, loss, ns: int) -> None:
-        loss = [float(x) for x in loss][:len(self.motors)]
+        try:
+            loss = [float(x) for x in loss][:len(self.motors)]
+        except (TypeError, ValueError):
+            return
+        if not all(math.isfinite(x) for x in loss):
+            return
         if loss != self.loss:
             self.loss = loss
             self._scene(max(ns, self.last_ns))
@@ -292,13 +306,25 @@ class SceneView:
         return {"timestamp": _stamp(ns), "parent_frame_id": WORLD, "child_frame_id": child,
                 "translation": _v(*self.position), "rotation": _q(q)}
 
+    def _pose(self, ns: int) -> dict:
+        return {"timestamp": _stamp(ns), "frame_id": WORLD,
+                "pose": {"position": _v(*self.position), "orientation": _q(self.attitude)}}
+
     def _views(self, ns: int) -> None:
-        self._out(TF_TOPIC, self._tf(BODY, self.attitude, ns), ns)
+        # the bytes json.dumps(self._tf(...)) / json.dumps(self._pose(...)) give (compact
+        # separators; floats as repr), formatted from templates: 50 times a simulated second
+        sec, nsec = (ns // 1_000_000_000, ns % 1_000_000_000) if ns > 0 else (0, 0)
+        x, y, z = (float(v) for v in self.position)
+        w, qx, qy, qz = (float(v) for v in self.attitude)
+        emit, counts = self.emit, self.counts
+        emit(TF_TOPIC, (_TF % (sec, nsec, BODY, x, y, z, qx, qy, qz, w)).encode(), ns)
+        counts[TF_TOPIC] += 1
         if self.reference is not None:
-            self._out(TF_TOPIC, self._tf(REFERENCE, self.reference, ns), ns)
-        self._out(POSE_TOPIC, {"timestamp": _stamp(ns), "frame_id": WORLD,
-                               "pose": {"position": _v(*self.position),
-                                        "orientation": _q(self.attitude)}}, ns)
+            rw, rx, ry, rz = (float(v) for v in self.reference)
+            emit(TF_TOPIC, (_TF % (sec, nsec, REFERENCE, x, y, z, rx, ry, rz, rw)).encode(), ns)
+            counts[TF_TOPIC] += 1
+        emit(POSE_TOPIC, (_POSE % (sec, nsec, x, y, z, qx, qy, qz, w)).encode(), ns)
+        counts[POSE_TOPIC] += 1
 
     def entity(self, eid: str, frame: str, ns: int, ghost: bool) -> dict:
         """The vehicle outline in ``frame``: body, arms and rotors (coloured by loss unless a
@@ -350,7 +376,9 @@ class FrameWatch:
                 view.state_from_hil(ns, loads(payload))
 
         def target(payload: bytes, ns: int) -> None:
-            view.reference_q(loads(payload)["q"])
+            q = loads(payload).get("q")
+            if isinstance(q, list) and len(q) == 4 and None not in q:
+                view.reference_q(q)
 
         def text(payload: bytes, ns: int) -> None:
             d = loads(payload)
