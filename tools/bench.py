@@ -378,23 +378,36 @@ def rows(res: dict) -> list[tuple]:
     return out
 
 
+def _recorder_us_per_step(x: dict) -> float:
+    """CPU of the run process's collector threads (the recorder) per step, µs: a figure that
+    the machine's load changes much less than steps/s."""
+    steps = x.get("steps_per_s", 0) * x.get("wall_s", 0)
+    return sum(x.get("collector_cpu_s", {}).values()) * 1e6 / steps if steps else 0.0
+
+
 def foxglove_rows(res: dict) -> list[tuple]:
     """Figure 8: Foxglove's well-known channels and the live server, each against the same
-    flight without it, flown as a pair right after each other (``ab_wellknown``, ``ab_live``)."""
+    flight without it, flown as a pair right after each other (``ab_wellknown``, ``ab_live``);
+    beside each, the recorder's CPU per step."""
     out = []
-    if "ab_wellknown" in res:
-        a, b = res["ab_wellknown"]["before"], res["ab_wellknown"]["now"]
+    rec = res.get("lockstep_recorded", {})
+    if rec.get("collector_cpu_s"):
+        out.append(("  recorder CPU per step (2)", f"{_recorder_us_per_step(rec):.1f} µs",
+                    "", "", "", None))
+    for key, label, base in (("ab_wellknown", "8 + well-known channels (/tf, scene, log)",
+                              "without"),
+                             ("ab_live", "8 + --live, one client subscribed", "no --live")):
+        if key not in res:
+            continue
+        a, b = res[key]["before"], res[key]["now"]
         cost = 1 - b["steps_per_s"] / a["steps_per_s"]
-        out.append(("8 + well-known channels (/tf, scene, log)",
-                    f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} (without)",
+        out.append((label, f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} ({base})",
                     f"cost {cost * 100:.1f} %", "<= 5 %", cost <= 0.05))
+        out.append(("    recorder CPU per step", f"{_recorder_us_per_step(b):.1f} µs",
+                    f"{_recorder_us_per_step(a):.1f} µs", "", "", None))
     if "ab_live" in res:
-        a, b = res["ab_live"]["before"], res["ab_live"]["now"]
-        cost = 1 - b["steps_per_s"] / a["steps_per_s"]
+        b = res["ab_live"]["now"]
         cl = b.get("live", {}).get("client", {}).get("counts", {})
-        out.append(("8 + --live, one client subscribed",
-                    f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} (no --live)",
-                    f"cost {cost * 100:.1f} %", "<= 5 %", cost <= 0.05))
         out.append(("8   the client got", f"{sum(cl.values())} messages on {len(cl)} topics",
                     "", "", "", None))
     return out

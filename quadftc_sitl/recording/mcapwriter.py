@@ -53,6 +53,7 @@ _MSG_FIXED = 2 + 4 + 8 + 8
 _MSG_HEAD_LEN = _MSG_HEAD.size
 _IDX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, records byte length
 _LITTLE = sys.byteorder == "little"
+_NO_TIME = (1 << 64) - 1
 
 
 def _compressor(name: str):
@@ -100,8 +101,8 @@ class FastWriter:
     def _reset_chunk(self) -> None:
         self._parts: list[bytes] = []
         self._chunk_len = 0
-        self._chunk_msgs = 0
-        self._chunk_start = 0
+        # message time range of the open chunk; start > end while it holds no message
+        self._chunk_start = _NO_TIME
         self._chunk_end = 0
         self._index: dict[int, array] = {}  # channel -> flat (log_time, offset) pairs
 
@@ -138,25 +139,54 @@ class FastWriter:
         return cid
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
-        """Append one Message record to the open chunk (closed when it exceeds chunk_size)."""
+        """Append one Message record to the open chunk (closed when it exceeds chunk_size).
+        Message counts come from the chunk's index when it is closed, not per message."""
         off = self._chunk_len
-        self._parts.append(_MSG_HEAD.pack(5, _MSG_FIXED + len(data), channel_id, sequence, log_time, publish_time))
-        self._parts.append(data)
-        self._chunk_len = off + _MSG_HEAD_LEN + len(data)
+        n = len(data)
+        parts = self._parts
+        parts.append(_MSG_HEAD.pack(5, _MSG_FIXED + n, channel_id, sequence, log_time, publish_time))
+        parts.append(data)
+        self._chunk_len = off + _MSG_HEAD_LEN + n
         idx = self._index.get(channel_id)
         if idx is None:
             idx = self._index[channel_id] = array("Q")
         idx.append(log_time)
         idx.append(off)
-        self._counts[channel_id] += 1
-        if self._chunk_msgs:
-            if log_time > self._chunk_end:
-                self._chunk_end = log_time
-            elif log_time < self._chunk_start:
-                self._chunk_start = log_time
-        else:
-            self._chunk_start = self._chunk_end = log_time
-        self._chunk_msgs += 1
+        if log_time > self._chunk_end:
+            self._chunk_end = log_time
+        if log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if self._chunk_len > self._chunk_size:
+            self._finalize_chunk()
+
+    def add_pair(self, cid_a: int, data_a: bytes, cid_b: int, data_b: bytes, log_time: int,
+                 publish_time: int) -> None:
+        """``add_message(cid_a, ...)`` then ``add_message(cid_b, ...)`` at the same times (a
+        raw frame and its decoded copy), the bookkeeping done once."""
+        off = self._chunk_len
+        na, nb = len(data_a), len(data_b)
+        off_b = off + _MSG_HEAD_LEN + na
+        parts = self._parts
+        parts.append(_MSG_HEAD.pack(5, _MSG_FIXED + na, cid_a, 0, log_time, publish_time))
+        parts.append(data_a)
+        parts.append(_MSG_HEAD.pack(5, _MSG_FIXED + nb, cid_b, 0, log_time, publish_time))
+        parts.append(data_b)
+        self._chunk_len = off_b + _MSG_HEAD_LEN + nb
+        index = self._index
+        idx = index.get(cid_a)
+        if idx is None:
+            idx = index[cid_a] = array("Q")
+        idx.append(log_time)
+        idx.append(off)
+        idx = index.get(cid_b)
+        if idx is None:
+            idx = index[cid_b] = array("Q")
+        idx.append(log_time)
+        idx.append(off_b)
+        if log_time > self._chunk_end:
+            self._chunk_end = log_time
+        if log_time < self._chunk_start:
+            self._chunk_start = log_time
         if self._chunk_len > self._chunk_size:
             self._finalize_chunk()
 
@@ -191,8 +221,14 @@ class FastWriter:
 
     # ------------------------------------------------------------ chunks
     def _finalize_chunk(self) -> None:
-        if not self._chunk_msgs:
+        if not self._index:
             return  # schemas/channels registered since stay pending for the next chunk
+        counts = self._counts
+        chunk_msgs = 0
+        for cid, flat in self._index.items():
+            k = len(flat) >> 1
+            counts[cid] += k
+            chunk_msgs += k
         data = b"".join(self._parts)
         compressed = self._compress(data) if self._compress is not None else data
         chunk = Chunk(
@@ -238,7 +274,7 @@ class FastWriter:
         else:
             self._start_time = min(self._start_time, self._chunk_start)
             self._end_time = max(self._end_time, self._chunk_end)
-        self._message_count += self._chunk_msgs
+        self._message_count += chunk_msgs
         self._chunk_count += 1
         self._reset_chunk()
 
@@ -248,7 +284,7 @@ class FastWriter:
         if self._finished:
             return
         self._finished = True
-        if self._parts and not self._chunk_msgs:
+        if self._parts and not self._index:
             # schemas/channels registered after the last message: keep them in the data section
             self._write(b"".join(self._parts))
             self._reset_chunk()

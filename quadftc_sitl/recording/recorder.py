@@ -529,10 +529,9 @@ class FlightRecorder:
                             wall_time_ns = time.time_ns()
                         counts = self._counts
                         try:
-                            add = self._writer.add_message
-                            add(ln.cid, log_time_ns, data, wall_time_ns)
+                            self._writer.add_pair(ln.cid, data, ch[0], r[2], log_time_ns,
+                                                  wall_time_ns)
                             counts[ln.topic] += 1
-                            add(ch[0], log_time_ns, r[2], wall_time_ns)
                             counts[ch[1]] += 1
                         except OSError as exc:
                             self._failed(exc)
