@@ -427,3 +427,40 @@ def test_bad_input_never_costs_data(tmp_path):
     with open(path, "rb") as fh:
         for schema, ch, msg in make_reader(fh).iter_messages(topics=list(TOPICS)):
             _check_message(schema.name, msg.data, schema.data)
+
+
+def _node_with_ws_protocol():
+    node = shutil.which("node")
+    if node is None:
+        return None
+    ok = subprocess.run([node, "-e", "require('@foxglove/ws-protocol'); require('ws')"],
+                        capture_output=True, cwd=Path(__file__).parent / "node")
+    return node if ok.returncode == 0 else None
+
+
+def test_live_with_foxglove_ws_protocol(tmp_path):
+    """Where Node.js and Foxglove's own client library are installed (``npm install
+    @foxglove/ws-protocol ws``, found through NODE_PATH or tests/node/node_modules; CI does
+    not need them): the same live flight seen through that library."""
+    node = _node_with_ws_protocol()
+    if node is None:
+        pytest.skip("Node.js with @foxglove/ws-protocol and ws not installed")
+    from _sitl import write_scenario
+    sc = write_scenario(tmp_path, duration=3.0, fault_t=1.0)
+    port = _free_tcp_port()
+    p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(sc), "--law",
+                          "smc", "--gcs", "none", "--no-report", "--quiet", "--realtime",
+                          "--live", f"127.0.0.1:{port}", "--out", str(tmp_path)],
+                         stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    try:
+        r = subprocess.run([node, "fgclient.js", f"ws://127.0.0.1:{port}", "15"],
+                           capture_output=True, text=True, timeout=60,
+                           cwd=Path(__file__).parent / "node")
+    finally:
+        p.wait(timeout=60)
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got["server"] == "quadftc-sitl", got
+    for topic, name in TOPICS.items():
+        assert got["channels"][topic] == {"schemaName": name, "encoding": "json"}
+    assert got["counts"].get("/vehicle/pose", 0) >= 100, got["counts"]
+    assert got["counts"].get("/controller/internals", 0) >= 100, got["counts"]
