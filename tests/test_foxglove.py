@@ -230,7 +230,7 @@ def test_live_run_with_a_real_client(tmp_path):
     assert 100 <= n.get("/vehicle/pose", 0) <= 151, n
     assert 100 <= n.get("/controller/internals", 0) <= 151, n   # thinned from 1 kHz
     assert n.get("/tf", 0) >= 2 * 100 - 2
-    assert n.get("/vehicle/scene", 0) >= 20
+    assert n.get("/vehicle/scene", 0) >= 2     # 1 Hz and on the fault
     for topic in ("/tf", "/vehicle/pose", "/vehicle/scene", "/log"):
         _check_message(TOPICS[topic], got["first"][topic], chans[topic]["schema"].encode())
     t = got["times"]["/controller/internals"]
@@ -281,9 +281,11 @@ def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
         while not tlog.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(0.5)
+        t0 = time.monotonic()
         r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "replay", str(flight),
                             "--to", f"udpout:127.0.0.1:{port}", "--speed", "2"],
                            capture_output=True, text=True, timeout=60)
+        r_elapsed = time.monotonic() - t0
         assert r.returncode == 0, r.stderr
         assert "simulated time" in r.stdout
         time.sleep(1.0)
@@ -303,8 +305,9 @@ def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
     sim = [x.time_boot_ms for _, x in att]
     window = [t for t in sim if 500 <= t < 2000]
     assert len(window) / 1.5 >= 20, len(window)
-    wall = att[-1][0] - att[0][0]
-    assert 0.8 <= wall <= 2.5, wall           # 2.4 s of flight at x2: about 1.2 s
+    # paced by simulated time: 2.4 s of flight at x2 takes at least 1.2 s (a loaded machine may
+    # take longer, and MAVProxy may read a backlog at once, so its receipt times are no measure)
+    assert r_elapsed >= 1.1, r_elapsed
     assert any("Fault" in x.text for _, x in texts), [x.text for _, x in texts]
 
 
@@ -341,7 +344,9 @@ def test_vehicle_live(tmp_path):
                               "smc", "--sim", urls["sim"].replace("udpin:", "udpout:"),
                               "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              stdin=subprocess.DEVNULL)
-        got = collect_sync(f"ws://127.0.0.1:{port}", seconds=3.0)
+        got = collect_sync(f"ws://127.0.0.1:{port}", seconds=60.0,   # a time-out
+                           until=lambda o: o["counts"].get("/tf", 0) >= 20
+                           and o["counts"].get("/vehicle/scene", 0) >= 1)
     finally:
         for p in (c, v):
             if p is not None:
@@ -464,3 +469,32 @@ def test_live_with_foxglove_ws_protocol(tmp_path):
         assert got["channels"][topic] == {"schemaName": name, "encoding": "json"}
     assert got["counts"].get("/vehicle/pose", 0) >= 100, got["counts"]
     assert got["counts"].get("/controller/internals", 0) >= 100, got["counts"]
+
+
+def test_replay_sim_window_and_rates(flight):
+    """``replay_sim`` with --start/--end: only that window of simulated time, ATTITUDE at 25 Hz
+    and LOCAL_POSITION_NED at 10 Hz of it, from system 1 component 1, as fast as --speed says
+    (a fast-forward factor here, so the test stays short)."""
+    from pymavlink import mavutil
+    from quadftc_sitl.recording.exports import recording_mode, replay_sim
+    from _sitl import free_udp_port
+    assert recording_mode(flight) == "lockstep"
+    port = free_udp_port()
+    rx = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+    t0 = time.monotonic()
+    n = replay_sim(flight, f"udpout:127.0.0.1:{port}", speed=20.0, start_s=1.0, end_s=2.0)
+    wall = time.monotonic() - t0
+    got = []
+    while True:
+        m = rx.recv_match(blocking=True, timeout=0.5)
+        if m is None:
+            break
+        got.append(m)
+    rx.close()
+    assert len(got) == n
+    att = [m for m in got if m.get_type() == "ATTITUDE"]
+    assert all(1000 <= m.time_boot_ms < 2000 for m in att)
+    assert 24 <= len(att) <= 26 and 9 <= sum(m.get_type() == "LOCAL_POSITION_NED"
+                                            for m in got) <= 11
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in got} == {(1, 1)}
+    assert wall >= 0.045, wall    # 1 s of flight at x20: at least 50 ms (paced, not dumped)

@@ -28,11 +28,12 @@ async def _connect(url: str, deadline: float):
 
 
 async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
-                  read: bool = True, on_connect=None) -> dict:
+                  read: bool = True, on_connect=None, until=None) -> dict:
     """Connect, subscribe to every channel as it is advertised, read for ``seconds`` (or until
     the server goes away). Returns {"server": serverInfo, "channels": {topic: advertised
     channel}, "counts": {topic: n}, "first": {topic: payload}, "times": {topic: [log ns]}}.
-    ``read=False``: subscribe, then never read again (a stalled client)."""
+    ``read=False``: subscribe, then never read again (a stalled client).  ``until(out)``: stop
+    as soon as it returns True (``seconds`` is then a time-out)."""
     ws = await _connect(url, time.monotonic() + connect_timeout)
     if on_connect is not None:
         on_connect()
@@ -70,6 +71,8 @@ async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
                 out["counts"][topic] = out["counts"].get(topic, 0) + 1
                 out["first"].setdefault(topic, bytes(msg[13:]))
                 out["times"].setdefault(topic, []).append(t)
+                if until is not None and until(out):
+                    break
     finally:
         try:
             await ws.close()
