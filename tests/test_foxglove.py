@@ -361,31 +361,49 @@ def test_vehicle_live(tmp_path):
 
 
 def test_layout_refers_to_what_a_recording_has(flight):
-    """docs/foxglove-layout.json: valid JSON, every panel in the layout tree configured, and
-    every topic, field path and frame it names present in a recording."""
-    layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text())
-    cfg = layout["configById"]
+    """docs/foxglove-layout.json: what ``recording.layout`` builds with the SDK's own layout
+    classes (``foxglove.layouts``), and every topic, field path and frame it names is in a
+    recording."""
+    from quadftc_sitl.recording.layout import layout_json
+    text = (Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text()
+    assert text == layout_json(), "regenerate: python -m quadftc_sitl.recording.layout"
+    layout = json.loads(text)
+    panels = []
 
-    def leaves(node):
-        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
-    assert sorted(leaves(layout["layout"])) == sorted(cfg)
+    def walk(node):
+        if node["type"] == "panel":
+            panels.append(node)
+        else:
+            for item in node["items"]:
+                walk(item["content"])
+    walk(layout["content"])
+    kinds = sorted(p["panelType"] for p in panels)
+    assert kinds == ["Log", "Plot", "Plot", "Plot", "Plot", "ThreeDee"], kinds
     with open(flight, "rb") as fh:
-        reader = make_reader(fh)
         first = {}
-        for _, ch, m in reader.iter_messages():
+        for _, ch, m in make_reader(fh).iter_messages():
             first.setdefault(ch.topic, json.loads(m.data) if ch.message_encoding == "json"
                              else None)
-    for pid, c in cfg.items():
-        for p in c.get("paths", []):
-            topic, _, path = p["value"].partition(".")
+    frames = {"world"} | {d for d in ("base_link", "reference")}
+    with open(flight, "rb") as fh:
+        tf_children = {json.loads(m.data)["child_frame_id"]
+                       for *_, m in make_reader(fh).iter_messages(topics=["/tf"])}
+    assert tf_children | {"world"} == frames
+    for p in panels:
+        c = p["config"]
+        for series in c.get("paths", []):
+            topic, _, path = series["value"].partition(".")
             field, idx = re.fullmatch(r"(\w+)\[(\d+)\]", path).groups()
-            assert topic in first, p
-            assert isinstance(first[topic][field][int(idx)], float | int), p
+            assert topic in first, series
+            assert isinstance(first[topic][field][int(idx)], float | int), series
         for topic in c.get("topics", {}):
             assert topic in first, topic
-    assert cfg["RosOut!log"]["topicToRender"] in first
-    tf = {d["child_frame_id"] for d in [first["/tf"]]} | {"world", "reference", "base_link"}
-    assert cfg["3D!vehicle"]["followTf"] in tf
+        for key in c.get("transforms", {}):
+            assert key.removeprefix("frame:") in frames, key
+        if p["panelType"] == "ThreeDee":
+            assert c["followTf"] in frames and c["fixedFrame"] == "world"
+        if p["panelType"] == "Log":
+            assert c["topicToRender"] in first
 
 
 def test_view_templates_are_json_dumps():
