@@ -516,3 +516,19 @@ def test_replay_sim_window_and_rates(flight):
                                             for m in got) <= 11
     assert {(m.get_srcSystem(), m.get_srcComponent()) for m in got} == {(1, 1)}
     assert wall >= 0.045, wall    # 1 s of flight at x20: at least 50 ms (paced, not dumped)
+
+
+@pytest.mark.parametrize("cmd", [["run", "--law", "smc", "--steps", "10", "--no-report"],
+                                 ["vehicle", "--gcs", "none", "--cmd", "none"]])
+def test_live_address_in_use_is_a_clear_error(cmd):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", *cmd, "--live",
+                            f"127.0.0.1:{port}"], capture_output=True, text=True, timeout=60,
+                           stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and "--live" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", *cmd, "--live", "host:port"],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and "not HOST:PORT" in r.stderr, r.stderr

@@ -478,7 +478,8 @@ def main(args) -> int:
         try:
             live = LiveServer(args.live)
         except Exception as e:   # a bad address, a port in use
-            print(f"quadftc run: --live: {e}", file=sys.stderr)
+            print(f"quadftc run: {e}" if str(e).startswith("--live") else
+                  f"quadftc run: --live {args.live}: {e}", file=sys.stderr)
             return 2
     interrupted = install_interrupt_handlers("quadftc run")
     try:

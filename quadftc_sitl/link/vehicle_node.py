@@ -920,7 +920,11 @@ def main(args) -> int:
     tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     if args.live is not None:   # the only hook: the recording side watches the tap's frames
         from ..recording.live import live_tap
-        tap = live_tap(tap, args.live, [(m.x_m, m.y_m) for m in scenario.vehicle.motors])
+        try:
+            tap = live_tap(tap, args.live, [(m.x_m, m.y_m) for m in scenario.vehicle.motors])
+        except Exception as e:   # a bad address, a port in use
+            print(f"quadftc vehicle: --live {args.live}: {e}", file=sys.stderr)
+            return 2
     gcs = []
     if args.gcs and args.gcs != "none":
         gcs.append((args.gcs, "gcs", True))

@@ -127,7 +127,12 @@ def _replay(args) -> int:
     try:
         if args.live is not None:
             from .live import LiveServer
-            live = LiveServer(args.live)
+            try:
+                live = LiveServer(args.live)
+            except Exception as exc:   # a bad address, a port in use
+                _err("replay", str(exc) if str(exc).startswith("--live")
+                     else f"--live {args.live}: {exc}")
+                return 2
         if sim:
             n = replay_sim(args.file, args.to, speed=args.speed, start_s=args.start,
                            end_s=args.end, progress=progress, live=live)
