@@ -226,15 +226,17 @@ def test_live_run_with_a_real_client(tmp_path):
         assert rec[topic].name == ch["schemaName"], topic
         assert json.loads(rec[topic].data) == json.loads(ch["schema"]), topic
     n = got["counts"]
-    # ~3 s of flight at 50 Hz; the client may connect a little late
-    assert 100 <= n.get("/vehicle/pose", 0) <= 151, n
-    assert 100 <= n.get("/controller/internals", 0) <= 151, n   # thinned from 1 kHz
-    assert n.get("/tf", 0) >= 2 * 100 - 2
+    # ~3 s of flight at 20 Hz of simulated time; the client may connect a little late
+    assert 40 <= n.get("/vehicle/pose", 0) <= 61, n
+    assert 40 <= n.get("/controller/internals", 0) <= 61, n   # thinned from 1 kHz
+    assert n.get("/tf", 0) >= 2 * 40                          # body and reference each time
     assert n.get("/vehicle/scene", 0) >= 2     # 1 Hz and on the fault
     for topic in ("/tf", "/vehicle/pose", "/vehicle/scene", "/log"):
         _check_message(TOPICS[topic], got["first"][topic], chans[topic]["schema"].encode())
     t = got["times"]["/controller/internals"]
-    assert all(b - a >= 20_000_000 - 1_000_000 for a, b in zip(t, t[1:]))   # sim-time thinning
+    assert all(b - a >= 50_000_000 - 1_000_000 for a, b in zip(t, t[1:]))   # sim-time thinning
+    tf = got["times"]["/tf"]
+    assert len(tf) == 2 * len(set(tf))   # both frames at every time stamp that was served
 
 
 def test_live_stalled_client_does_not_stall_lockstep(tmp_path):
@@ -323,8 +325,8 @@ def test_replay_live_serves_the_scene(flight):
     finally:
         p.wait(timeout=30)
     assert {t: c["schemaName"] for t, c in got["channels"].items() if t in TOPICS} == TOPICS
-    assert got["counts"].get("/vehicle/pose", 0) >= 80, got["counts"]
-    assert got["counts"].get("/controller/internals", 0) >= 80
+    assert got["counts"].get("/vehicle/pose", 0) >= 35, got["counts"]   # 2.5 s at 20 Hz
+    assert got["counts"].get("/controller/internals", 0) >= 35
 
 
 def test_vehicle_live(tmp_path):
@@ -485,8 +487,8 @@ def test_live_with_foxglove_ws_protocol(tmp_path):
     assert got["server"] == "quadftc-sitl", got
     for topic, name in TOPICS.items():
         assert got["channels"][topic] == {"schemaName": name, "encoding": "json"}
-    assert got["counts"].get("/vehicle/pose", 0) >= 100, got["counts"]
-    assert got["counts"].get("/controller/internals", 0) >= 100, got["counts"]
+    assert got["counts"].get("/vehicle/pose", 0) >= 40, got["counts"]
+    assert got["counts"].get("/controller/internals", 0) >= 40, got["counts"]
 
 
 def test_replay_sim_window_and_rates(flight):

@@ -445,7 +445,7 @@ def register(sub) -> None:
     p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
                    metavar="HOST:PORT",
                    help="also serve the flight to Foxglove over its WebSocket protocol "
-                        "(default 127.0.0.1:8765): the recording's channels, thinned to 50 Hz "
+                        "(default 127.0.0.1:8765): the recording's channels, thinned to 20 Hz "
                         "of simulated time, and the 3D/Log channels; never slows the flight")
     add_run_link_args(p)
     p.set_defaults(func=main)

@@ -9,8 +9,8 @@ on both.  Raw MAVLink channels are not served (Foxglove cannot show them).
 Never slows the flight: :meth:`LiveServer.offer` is called on the recording path and only
 compares a time stamp, then hands the bytes to the SDK, whose server thread (Rust, off the GIL)
 writes to the clients.  Data channels are thinned to ``rate_hz`` of *simulated* time per topic
-(the well-known channels already come at their viewing rates); what is thinned is counted in
-:attr:`LiveServer.thinned`.  A client that reads too slowly loses the oldest messages of its
+(``/tf`` and ``/vehicle/pose`` too; the scene, the log and the faults never); what is thinned
+is counted in :attr:`LiveServer.thinned`.  A client that reads too slowly loses the oldest messages of its
 own queue (the SDK's ``message_backlog_size``, default :data:`BACKLOG`): the SDK does not say
 how many, so that loss is bounded but not counted here.
 """
@@ -22,9 +22,12 @@ __all__ = ["BACKLOG", "DEFAULT_ADDRESS", "LiveServer", "parse_address"]
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 BACKLOG = 1024
-RATE_HZ = 50.0
-# already at their viewing rate (and /tf carries two frames at one time stamp): never thinned
-_UNTHINNED = ("/tf", "/vehicle/pose", "/vehicle/scene", "/log", "/vehicle/faults")
+# of simulated time, per topic: a lockstep flight runs 5-10x real time, so 20 Hz of it is
+# 100-200 Hz on the screen; every message costs the server, the socket and the client
+RATE_HZ = 20.0
+# rare and each one matters: never thinned
+_UNTHINNED = ("/vehicle/scene", "/log", "/vehicle/faults")
+_TF = "/tf"
 
 
 def parse_address(text: str | None) -> tuple[str, int]:
@@ -100,11 +103,14 @@ class LiveServer:
         """One JSON message of ``topic`` at simulated ``log_time_ns``: served unless thinned.
         Never raises, never blocks."""
         if topic not in _UNTHINNED:
-            due = self.due.get(topic, 0)
-            if log_time_ns < due and log_time_ns + self.period_ns >= due:
+            due, last = self.due.get(topic, (0, -1))
+            if log_time_ns < due and log_time_ns + self.period_ns >= due and \
+                    not (log_time_ns == last and topic == _TF):
                 self.thinned += 1
                 return
-            self.due[topic] = log_time_ns - log_time_ns % self.period_ns + self.period_ns
+            # /tf: the reference's transform at the body's time stamp passes too
+            self.due[topic] = (log_time_ns - log_time_ns % self.period_ns + self.period_ns,
+                               log_time_ns)
         try:
             ch = self.channels.get(topic)
             if ch is None:

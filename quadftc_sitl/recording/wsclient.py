@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import struct
 import time
 
@@ -40,6 +41,8 @@ async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
     out = {"subprotocol": ws.subprotocol, "server": None, "channels": {}, "counts": {},
            "first": {}, "times": {}}
     subs: dict[int, str] = {}
+    by_channel: dict[int, int] = {}   # channel id -> subscription id
+    retries: dict[int, int] = {}
     next_sub = 1
     end = time.monotonic() + seconds
     try:
@@ -54,11 +57,24 @@ async def collect(url: str, seconds: float, connect_timeout: float = 20.0,
                 d = json.loads(msg)
                 if d.get("op") == "serverInfo":
                     out["server"] = d
+                elif d.get("op") == "status":
+                    msg_text = d.get("message", "")
+                    out.setdefault("status", []).append(msg_text)
+                    # foxglove-sdk 0.30 sometimes answers a subscribe that follows an advertise
+                    # at once with "Unknown channel ID: N" (a race in the server): ask again
+                    m = re.match(r"Unknown channel ID: (\d+)", msg_text)
+                    cid = int(m.group(1)) if m else None
+                    if cid in by_channel and retries.get(cid, 0) < 5:
+                        retries[cid] = retries.get(cid, 0) + 1
+                        await asyncio.sleep(0.05)
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": by_channel[cid], "channelId": cid}]}))
                 elif d.get("op") == "advertise":
                     new = []
                     for ch in d["channels"]:
                         out["channels"][ch["topic"]] = ch
                         subs[next_sub] = ch["topic"]
+                        by_channel[ch["id"]] = next_sub
                         new.append({"id": next_sub, "channelId": ch["id"]})
                         next_sub += 1
                     await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
