@@ -44,6 +44,10 @@ class Vehicle:
     drag: tuple[float, float, float, float, float, float]  # K1..K6
     motors: tuple[Motor, ...]
     source: str = ""                               # file text, kept for the flight record
+    # How a HIL_ACTUATOR_CONTROLS value c in [0, 1] maps to u: "thrust" (u linear in c: the
+    # paper's vehicle, PX4's SIH) or "speed" (the rotor speed sqrt(u) linear in c, u ~ ω²:
+    # Gazebo's motor model). core.wire.encode_motors / decode_motors.
+    command_map: str = "thrust"
 
     # -- Eq. 7 ---------------------------------------------------------------------------
     def mixer_matrix(self) -> np.ndarray:
@@ -88,7 +92,10 @@ class Mixer:
 
     def __init__(self, vehicle: Vehicle):
         a = vehicle.mixer_matrix()
-        if abs(np.linalg.det(a)) < 1e-12:
+        # singular or nearly: judged on the rows scaled to 1, not on det(A), whose size is
+        # only that of the coefficients (Gazebo's are ~1e-6: det ~1e-22 for a sound geometry)
+        rows = a / np.maximum(np.abs(a).max(axis=1, keepdims=True), 1e-300)
+        if not np.isfinite(rows).all() or np.linalg.cond(rows) > 1e8:
             raise SingularMixerError(
                 f"vehicle {vehicle.name}: motor geometry gives a singular mixer")
         self.A = np.ascontiguousarray(a, dtype=np.float64)

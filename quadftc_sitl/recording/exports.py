@@ -244,10 +244,19 @@ def replay(
 # ------------------------------------------------------------- replay in simulated time
 
 # The ground-station stream a lockstep vehicle would send if it ran in real time: the vehicle's
-# default telemetry intervals (link/vehicle_node.DEFAULT_INTERVALS), in simulated seconds here.
-SIM_STREAM_INTERVALS_S = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 0.04,
-                          "ATTITUDE_QUATERNION": 0.04, "LOCAL_POSITION_NED": 0.1,
-                          "SERVO_OUTPUT_RAW": 0.1}
+# own default telemetry intervals (link/telemetry.DEFAULT_INTERVALS, the one table), in
+# simulated seconds here, of the messages that the recorded state gives.
+_SIM_STREAM = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+               "SERVO_OUTPUT_RAW")
+
+
+def _sim_stream_intervals() -> dict[str, float]:
+    from pymavlink.dialects.v20 import common as M
+    from ..link.telemetry import DEFAULT_INTERVALS
+    return {name: DEFAULT_INTERVALS[getattr(M, f"MAVLINK_MSG_ID_{name}")] for name in _SIM_STREAM}
+
+
+SIM_STREAM_INTERVALS_S = _sim_stream_intervals()
 _STATE = "/sim/tx/HIL_STATE_QUATERNION"
 _CONTROLS = "/sim/rx/HIL_ACTUATOR_CONTROLS"
 _FAULTS = "/vehicle/faults"
