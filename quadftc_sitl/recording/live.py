@@ -7,8 +7,8 @@ schema names and schemas as the MCAP file, so one layout (``docs/foxglove-layout
 on both.  Raw MAVLink channels are not served (Foxglove cannot show them).
 
 Never slows the flight: :meth:`LiveServer.offer` is called on the recording path and only
-compares a time stamp, then hands the bytes to the SDK, whose server thread (Rust, off the GIL)
-writes to the clients.  Data channels are thinned to ``rate_hz`` of *simulated* time per topic
+compares a time stamp and queues the bytes; every :data:`BATCH_S` of wall time the queue goes to
+the SDK in one burst, whose server threads (Rust, off the GIL) write to the clients.  Data channels are thinned to ``rate_hz`` of *simulated* time per topic
 (``/tf`` and ``/vehicle/pose`` too; the scene, the log and the faults never); what is thinned
 is counted in :attr:`LiveServer.thinned`.  A client that reads too slowly loses the oldest messages of its
 own queue (the SDK's ``message_backlog_size``, default :data:`BACKLOG`): the SDK does not say
@@ -17,6 +17,7 @@ how many, so that loss is bounded but not counted here.
 from __future__ import annotations
 
 import sys
+from time import monotonic as _monotonic
 
 __all__ = ["BACKLOG", "DEFAULT_ADDRESS", "LiveServer", "parse_address"]
 
@@ -25,6 +26,7 @@ BACKLOG = 1024
 # of simulated time, per topic: a lockstep flight runs 5-10x real time, so 20 Hz of it is
 # 100-200 Hz on the screen; every message costs the server, the socket and the client
 RATE_HZ = 20.0
+BATCH_S = 0.05   # wall time between bursts to the SDK (20 screen updates a second)
 # rare and each one matters: never thinned
 _UNTHINNED = ("/vehicle/scene", "/log", "/vehicle/faults")
 _TF = "/tf"
@@ -78,6 +80,9 @@ class LiveServer:
         self.due: dict[str, int] = {}
         self.sent = 0
         self.thinned = 0
+        self.pending: list = []
+        self.batch_s = BATCH_S
+        self.next_flush = 0.0
         self.errors = 0
         if not quiet:
             print(f"live: Foxglove WebSocket server on ws://{self.host}:{self.port} "
@@ -111,18 +116,31 @@ class LiveServer:
             # /tf: the reference's transform at the body's time stamp passes too
             self.due[topic] = (log_time_ns - log_time_ns % self.period_ns + self.period_ns,
                                log_time_ns)
-        try:
-            ch = self.channels.get(topic)
-            if ch is None:
-                ch = self._channel(topic)
-            ch.log(payload, log_time=log_time_ns)
-            self.sent += 1
-        except Exception:
-            self.errors += 1
+        self.pending.append((topic, payload, log_time_ns))
+        now = _monotonic()
+        if now >= self.next_flush:
+            self.next_flush = now + self.batch_s
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the messages offered since the last flush to the SDK, in one burst: the
+        server's threads and the client wake once per burst (every :data:`BATCH_S` of wall
+        time) instead of once per message, which on two busy cores is what costs the flight."""
+        pending, self.pending = self.pending, []
+        for topic, payload, log_time_ns in pending:
+            try:
+                ch = self.channels.get(topic)
+                if ch is None:
+                    ch = self._channel(topic)
+                ch.log(payload, log_time=log_time_ns)
+                self.sent += 1
+            except Exception:
+                self.errors += 1
 
     def reset(self, schemas: dict) -> None:
         """A new flight (the next law): its recorder's schemas; the old channels are
         unadvertised, so a law's internals come with their own schema."""
+        self.flush()
         for ch in self.channels.values():
             try:
                 ch.close()
@@ -139,6 +157,7 @@ class LiveServer:
 
     def close(self) -> None:
         try:
+            self.flush()
             self.server.stop()
         except Exception:
             pass
