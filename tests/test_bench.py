@@ -60,7 +60,11 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     # 9 real-time pace (a figure, not a verdict on this machine)
     rt = res["realtime"]
     assert rt["pace"] > 0 and rt["sim_s"] > 0 and rt["steps"] == 1000 and rt["overruns"] >= 0
-    # 10 the PX4 sensor frame and filter update, compiled, beside the plain-Python ones
+    # 10 Foxglove: well-known channels off/on, live server with one client
+    assert res["ab_wellknown"]["before"]["steps_per_s"] > 0
+    live = res["ab_live"]["now"]["live"]
+    assert live["subscriptions"] >= 1 and live["client"]["counts"], live
+    # 11 the PX4 sensor frame and filter update, compiled, beside the plain-Python ones
     assert res["sensors"]["compiled"] is True
     for k in ("frame", "filter"):
         assert 0 < res["sensors"][k]["median_us"] <= res["sensors"][k]["p99_us"]
@@ -73,5 +77,6 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
                   "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
                   "9 real-time pace", "5 plant step, compiled", "8 process start, warm cache",
-                  "NUMBA_DISABLE_JIT=1", "10 PX4 sensor frame", "met?"):
+                  "NUMBA_DISABLE_JIT=1", "10 + well-known channels", "10 + --live, one client",
+                  "11 PX4 sensor frame", "met?"):
         assert label in p.stdout, label

@@ -38,16 +38,20 @@ plain Python) beside 4 and 5 too.
     FlightLog and report afterwards (VmHWM reset with /proc/self/clear_refs); and memory
     flatness: a 1-minute flight vs a long one (as long as fits the budget, up to 10 min),
     recording on, each process within 10 %
- 10. the PX4 link's per-frame sensor path and the autopilot's filter update: one HIL_SENSOR frame
-    (specific force + IMU/mag/baro, a HIL_GPS fix every 100th) and one complementary-filter
-    update, through the shells the PX4 link and autopilot call, median and p99 µs; beside the
-    plain-Python sensor model and filter of ``--sensors-baseline`` (default 2e4f7aa, the last
-    commit before they were compiled), measured in a subprocess of the same run.
  9. real-time mode (``--realtime``, speed 1): the pace the vehicle keeps by the wall clock over
     a flight, simulated seconds per wall second from its own HIL_STATE_QUATERNION frames in
     the MCAP (log_time = simulated, publish_time = wall), beside 1.0 (the wall clock itself);
     the share of steps flown on an older command (late) and the overruns the vehicle counted.
     (The test suite checks the schedule's guarantees, not this figure: it depends on load.)
+10. Foxglove: the well-known channels (recorded by default) against the same flight without
+    them, and ``--live`` with one WebSocket client subscribed against no live server
+    (``foxglove_figures``: pairs of 10 s flights, alternated, best of each); beside each, the
+    recorder's CPU per step (the collector threads' ``thread_time``)
+11. the PX4 link's per-frame sensor path and the autopilot's filter update: one HIL_SENSOR frame
+    (specific force + IMU/mag/baro, a HIL_GPS fix every 100th) and one complementary-filter
+    update, through the shells the PX4 link and autopilot call, median and p99 µs; beside the
+    plain-Python sensor model and filter of ``--sensors-baseline`` (default 2e4f7aa, the last
+    commit before they were compiled), measured in a subprocess of the same run.
 """
 from __future__ import annotations
 
@@ -245,7 +249,7 @@ def compiled_steps(n: int, batch: int = 100) -> dict:
 
 
 def sensor_steps(n: int) -> dict:
-    """Figure 10: one PX4-link sensor frame and one filter update, through the Python shells
+    """Figure 11: one PX4-link sensor frame and one filter update, through the Python shells
     (this source: ``SensorFrames`` and ``estimator.Filter``; an older one: the plain-Python
     ``imu_sample`` / ``gps_fix`` / ``estimator.update`` it had)."""
     import numpy as np
@@ -474,8 +478,12 @@ def flight_child(spec: dict) -> dict:
     path = Path(spec["scenario"])
     sc = load_scenario(path)
     out = Path(spec["out"])
+    live, client = _live_client() if spec.get("live_client") else (None, None)
+    if "well_known" in spec:
+        Flight.well_known = spec["well_known"]
     f = Flight(path, sc, spec.get("law", LAW), "tuned", out, steps=spec.get("steps"), quiet=True,
-               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"])
+               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"],
+               **({"live": live} if live is not None else {}))
     mcap = f.fly()
     st = f.stats
     res = dict(f.result)
@@ -483,6 +491,14 @@ def flight_child(spec: dict) -> dict:
     res["mcap"] = str(mcap)
     res["resends"] = st["vehicle"].get("resends")
     res["errors"] = st.get("errors", [])
+    res["collector_cpu_s"] = st.get("collector_cpu_s", {})   # the recorder's CPU, per child
+    if live is not None:
+        res["live"] = live.stats()
+        live.close()
+        try:
+            res["live"]["client"] = json.loads(client.communicate(timeout=30)[0].splitlines()[-1])
+        except Exception as e:   # the figure is the flight's speed; the client's counts are a check
+            res["live"]["client"] = {"error": repr(e)}
     res["peak_rss_mib"] = {
         "vehicle": st["vehicle"].get("max_rss_kib", 0) / 1024,
         "controller": st["controller"].get("max_rss_kib", 0) / 1024,
@@ -510,15 +526,37 @@ def flight_child(spec: dict) -> dict:
     return res
 
 
+def _live_client():
+    """A LiveServer on a free port and one Foxglove WebSocket client in its own process
+    (``recording.wsclient``), connected before the flight; it subscribes to every channel as
+    it is advertised and reads until the server closes."""
+    from quadftc_sitl.recording.live import LiveServer
+    live = LiveServer("127.0.0.1:0", quiet=True)
+    client = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.recording.wsclient",
+                               live.url, "900"], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    line = client.stdout.readline()
+    if "CONNECTED" not in line:
+        raise RuntimeError(f"bench live client did not connect: {line!r}")
+    return live, client
+
+
 def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = None,
              spin_us: float = 200.0, codec: str = "fast", report: bool = False,
-             source: Path | None = None) -> dict:
+             source: Path | None = None, well_known: bool = True,
+             live_client: bool = False) -> dict:
     """One flight through ``flight_child`` in a fresh Python process (of the package in
-    ``source`` if given: the baseline; its child processes inherit PYTHONPATH)."""
-    tag = "today" if source is not None else "now"
+    ``source`` if given: the baseline; its child processes inherit PYTHONPATH).
+    ``well_known=False``: without Foxglove's 3D/Log channels; ``live_client``: with a live
+    server and one WebSocket client subscribed (figure 10)."""
+    tag = ("today" if source is not None else "now") + ("" if well_known else "-nowk") + \
+        ("-live" if live_client else "")
     spec = {"scenario": str(scenario),
             "out": str(workdir / f"{record}-{codec}-{spin_us:g}-{tag}"),
             "record": record, "steps": steps, "spin_us": spin_us, "report": report}
+    if not well_known:
+        spec["well_known"] = False
+    if live_client:
+        spec["live_client"] = True
     env = dict(os.environ, QUADFTC_SIM_CODEC=codec)
     if source is not None:
         env.update(PYTHONPATH=str(source), QUADFTC_BENCH_SOURCE=str(source))
@@ -666,8 +704,8 @@ def rows(res: dict) -> list[tuple]:
                         "<= 1.10", b / a <= 1.10))
     se, seb = res.get("sensors"), res.get("sensors_before")
     if se:
-        for key, label in (("frame", "10 PX4 sensor frame (+ GPS 1/100)"),
-                           ("filter", "10 complementary filter update")):
+        for key, label in (("frame", "11 PX4 sensor frame (+ GPS 1/100)"),
+                           ("filter", "11 complementary filter update")):
             now, old = se[key], (seb or {}).get(key)
             out.append((f"{label}, compiled", f"median {now['median_us']:.1f} µs, p99 "
                         f"{now['p99_us']:.1f} µs",
@@ -684,13 +722,48 @@ def rows(res: dict) -> list[tuple]:
     return out
 
 
+def _recorder_us_per_step(x: dict) -> float:
+    """CPU of the run process's collector threads (the recorder) per step, µs: a figure that
+    the machine's load changes much less than steps/s."""
+    steps = x.get("steps_per_s", 0) * x.get("wall_s", 0)
+    return sum(x.get("collector_cpu_s", {}).values()) * 1e6 / steps if steps else 0.0
+
+
+def foxglove_rows(res: dict) -> list[tuple]:
+    """Figure 10: Foxglove's well-known channels and the live server, each against the same
+    flight without it, flown as a pair right after each other (``ab_wellknown``, ``ab_live``);
+    beside each, the recorder's CPU per step."""
+    out = []
+    rec = res.get("lockstep_recorded", {})
+    if rec.get("collector_cpu_s"):
+        out.append(("  recorder CPU per step (2)", f"{_recorder_us_per_step(rec):.1f} µs",
+                    "", "", "", None))
+    for key, label, base in (("ab_wellknown", "10 + well-known channels (/tf, scene, log)",
+                              "without"),
+                             ("ab_live", "10 + --live, one client subscribed", "no --live")):
+        if key not in res:
+            continue
+        a, b = res[key]["before"], res[key]["now"]
+        cost = 1 - b["steps_per_s"] / a["steps_per_s"]
+        out.append((label, f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} ({base})",
+                    f"cost {cost * 100:.1f} %", "<= 5 %", cost <= 0.05))
+        out.append(("    recorder CPU per step", f"{_recorder_us_per_step(b):.1f} µs",
+                    f"{_recorder_us_per_step(a):.1f} µs", "", "", None))
+    if "ab_live" in res:
+        b = res["ab_live"]["now"]
+        cl = b.get("live", {}).get("client", {}).get("counts", {})
+        out.append(("10   the client got", f"{sum(cl.values())} messages on {len(cl)} topics",
+                    "", "", "", None))
+    return out
+
+
 def table(res: dict) -> str:
     m = res["machine"]
     head = (f"quadftc-sitl benchmark  ({m['system']}, {m['cpus']} cpus, Python {m['python']})"
             + ("  [--quick: figures not meaningful]" if res.get("quick") else ""))
     r = [("figure", "value", "baseline", "ratio", "target", "met?")] + [
         (a, b, c, d, e, "" if f is None else ("yes" if f else "NO")) for a, b, c, d, e, f in
-        rows(res)]
+        rows(res) + foxglove_rows(res)]
     w = [max(len(str(x[i])) for x in r) for i in range(6)]
     lines = [head, ""]
     for i, x in enumerate(r):
@@ -702,6 +775,25 @@ def table(res: dict) -> str:
     return "\n".join(lines)
 
 
+def foxglove_figures(res: dict, stages: list, scenario: Path, work: Path, steps: int,
+                     pairs: int = 2) -> None:
+    """Figure 10: the well-known channels off / on, and no live server / live server with one
+    client, as pairs of same-length flights alternated ``pairs`` times (best of each side),
+    so a machine that slows down mid-run hits both."""
+    for key, off, on in (("wellknown", dict(well_known=False), dict()),
+                         ("live", dict(), dict(live_client=True))):
+        t0 = time.perf_counter()
+        print(f"[bench] A/B {key} ...", file=sys.stderr, flush=True)
+        best = {"before": None, "now": None}
+        for _ in range(pairs):
+            for side, kw in (("before", off), ("now", on)):
+                r = lockstep(scenario, work, "vehicle", steps, **kw)
+                if best[side] is None or r["steps_per_s"] > best[side]["steps_per_s"]:
+                    best[side] = r
+        res[f"ab_{key}"] = best
+        stages.append((f"ab_{key}", time.perf_counter() - t0))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -710,7 +802,7 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default=BASELINE,
                     help=f"commit whose source is 'today' (default {BASELINE}; 'none' to skip)")
     ap.add_argument("--sensors-baseline", default=SENSORS_BASELINE,
-                    help="commit whose plain-Python sensor model and filter are figure 10's "
+                    help="commit whose plain-Python sensor model and filter are figure 11's "
                          f"baseline (default {SENSORS_BASELINE}; 'none' to skip)")
     ap.add_argument("--flight-child", metavar="SPEC", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -774,6 +866,7 @@ def main(argv=None) -> int:
             res[f"ab_{key}"] = {"before": var, "now": ref}
             stages.append((f"ab_{key}", time.perf_counter() - t0))
         stage("realtime", realtime_pace, full, work, 1.0 if q else 10.0)
+        foxglove_figures(res, stages, full, work, ab, pairs=1 if q else 2)
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0
         rtf = res["lockstep_recorded"]["real_time_factor"]

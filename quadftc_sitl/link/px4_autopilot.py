@@ -47,7 +47,7 @@ from ..controllers import estimator as est
 from ..sim import build_controller
 from ..core.wire import Observation, decode_motors, encode_motors, quaternion_to_euler
 from ..scenario import load_scenario, resolve_scenario
-from ..recording.jsonrow import internals_row
+from ..logrow import internals_row
 from .controller_node import row_schema
 from .node import NodeBase
 from .transport import (K_HELLO, K_ROW, K_ROWJSON, K_ROWSCHEMA, Endpoint, ParentWatch, Tap,
@@ -228,7 +228,7 @@ class Px4Autopilot(NodeBase):
         att = (r, -p, -y)
         st = self.fc.last
         ref = st.reference
-        err = [att[i] - ref[i] for i in range(3)]
+        err = [att[0] - ref[0], att[1] - ref[1], est.wrap(att[2] - ref[2])]   # as flight.py
         vals = [obs.t_s, *att, *ref, *err, *st.torques, st.thrust, *u]
         for vv in self.fc.law.internals().values():
             vals.extend(vv)
