@@ -24,6 +24,8 @@ COMMANDS = {
     "replay": ("quadftc_sitl.recording.cli", "re-send a recorded flight to a ground station"),
     "export": ("quadftc_sitl.recording.cli", "export a flight log to tlog or CSV"),
     "report": ("quadftc_sitl.recording.cli", "comparison table and figures from a log alone"),
+    "campaign": ("quadftc_sitl.campaign.cli", "fault campaigns: thousands of flights over random "
+                 "motor faults, success rates with intervals (local pool or Dask)"),
     "lemma1": ("quadftc_sitl.analysis.lemma1", "finite reaching time of Lemma 1, computed "
                "and measured"),
 }

@@ -1,0 +1,255 @@
+"""``quadftc campaign``: fly a fault campaign, report it, export it, re-fly one of its flights.
+
+    quadftc campaign SPEC [--workers N] [--scheduler tcp://HOST:8786] [--out DIR] [--resume]
+    quadftc campaign report DB [--figures DIR] [--json FILE]
+    quadftc campaign export DB --csv FILE
+    quadftc campaign scenario DB FLIGHT_ID [-o FILE]
+    quadftc campaign verify DB FLIGHT_ID FLIGHT.mcap
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import sys
+from pathlib import Path
+
+from ..config import ConfigError
+
+DEFAULT_OUT = "campaign-results"
+
+
+def _run_parser(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", help="campaign file, or a name in campaigns/ (e.g. envelope)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per CPU; 1 = in this process)")
+    p.add_argument("--scheduler", default=None,
+                   help="a Dask distributed scheduler, e.g. tcp://127.0.0.1:8786, instead of "
+                        "the local pool")
+    p.add_argument("--out", default=DEFAULT_OUT,
+                   help=f"directory of the database DIR/<campaign>.db (default {DEFAULT_OUT})")
+    p.add_argument("--db", default=None, help="the database file itself (overrides --out)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue a campaign's database: fly only the flights without a row")
+    p.add_argument("--chunk", type=int, default=None,
+                   help="flights per chunk (default: adaptive, about --chunk-seconds of work)")
+    p.add_argument("--chunk-seconds", type=float, default=2.0,
+                   help="target work per chunk when adaptive (default 2 s)")
+    p.add_argument("--limit", type=int, default=None,
+                   help="fly at most this many flights now (continue later with --resume)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run_main(args) -> int:
+    from .engines import make_engine
+    from .runner import EngineFailure, run_campaign
+    from .spec import load_campaign, resolve_campaign
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers must be at least 1")
+    if args.chunk is not None and args.chunk < 1:
+        raise ConfigError("--chunk must be at least 1")
+    c = load_campaign(resolve_campaign(args.spec))
+    db = Path(args.db) if args.db else Path(args.out) / f"{c.name}.db"
+    engine = make_engine(args.workers, args.scheduler)
+    where = f"Dask at {args.scheduler}" if args.scheduler else \
+        ("this process" if engine.workers == 1 else "a local pool")
+    if not args.quiet:
+        print(f"campaign {c.name}: {c.flights} cases x {len(c.laws)} laws = {c.total} flights "
+              f"of {c.duration_s:g} s, on {where} ({engine.workers} workers) -> {db}",
+              file=sys.stderr, flush=True)
+    # SIGTERM like Ctrl-C: stop cleanly with the database consistent
+    old = signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        st = run_campaign(c, db, engine, resume=args.resume, chunk=args.chunk,
+                          target_chunk_s=args.chunk_seconds, progress=not args.quiet,
+                          limit=args.limit)
+    except KeyboardInterrupt:
+        print(f"stopped; the database {db} is consistent: continue with "
+              f"'quadftc campaign {args.spec} --resume" +
+              (f" --db {db}'" if args.db else f" --out {args.out}'"), file=sys.stderr)
+        engine.close(cancel=True)
+        return 130
+    except EngineFailure as e:
+        print(f"quadftc campaign: {e}; the database {db} keeps every finished chunk "
+              f"(continue with --resume)", file=sys.stderr)
+        engine.close(cancel=True)
+        return 1
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    engine.close()
+    if not args.quiet:
+        rate = st.done / st.wall_s * 60 if st.wall_s > 0 else math.nan
+        over = 1 - st.work_s / (st.wall_s * engine.workers) if st.wall_s > 0 else math.nan
+        print(f"done: {st.done} flights in {st.wall_s:.1f} s ({rate:.0f} flights/min, "
+              f"{st.chunks} chunks, idle+overhead {100 * over:.1f} % of worker time); "
+              f"lost {st.lost}, errors {st.errors}. Report: quadftc campaign report {db}",
+              file=sys.stderr)
+    return 0
+
+
+def report_main(args) -> int:
+    from .report import report
+    db = Path(args.db)
+    figs = args.figures if args.figures is not None else str(db.parent / f"{db.stem}_figures")
+    report(db, None if args.no_figures else figs, args.json)
+    return 0
+
+
+def export_main(args) -> int:
+    from .report import export_csv
+    from .store import Store
+    st = Store.open(args.db)
+    try:
+        n = export_csv(st, args.csv)
+    finally:
+        st.conn.close()
+    print(f"{n} rows -> {args.csv}")
+    return 0
+
+
+def _flight_row(st, flight: int) -> dict:
+    r = st.row(flight)
+    if r is None:
+        total = st.meta().get("flights", "?")
+        raise ConfigError(f"{st.path}: no flight {flight} (flights 0..{int(total) - 1} when "
+                          f"complete; {st.count()} stored)")
+    return r
+
+
+def write_flight_scenario(db, flight: int, out: str | Path | None = None) -> tuple[Path, dict]:
+    """Write flight ``flight`` of campaign database ``db`` as a scenario file (and the vehicle
+    file it names, beside it). Returns (scenario path, row)."""
+    from ..scenario import load_scenario
+    from .spec import _q, case_scenario, params_from_row, scenario_toml
+    from .store import Store
+    st = Store.open(db)
+    try:
+        meta = st.meta()
+        row = _flight_row(st, flight)
+    finally:
+        st.conn.close()
+    name = meta["name"]
+    out = Path(out) if out else Path(f"{name}_flight{flight}.toml")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    veh = out.with_name(out.stem + "_vehicle.toml")
+    veh.write_text(meta["vehicle_text"], encoding="utf-8")
+    tmp = out.with_name(out.stem + "_base.tmp.toml")
+    tmp.write_text(meta["base_toml"].replace('vehicle = "VEHICLE"', f"vehicle = {_q(veh.name)}",
+                                             1), encoding="utf-8")
+    try:
+        base = load_scenario(tmp)
+    finally:
+        tmp.unlink()
+    p = params_from_row(row)
+    # a lost flight is written as long as it was judged (to its loss), a kept one in full
+    dur = float(row["flown_s"]) if row["status"] == "lost" else float(meta["duration_s"])
+    sc = case_scenario(base, name, p, dur)
+    sc = sc.__class__(**{**sc.__dict__, "name": f"{name}_flight{flight}",
+                         "description": f"campaign {name}, flight {flight} ({row['law']}, "
+                                        f"case {p.case}): {row['status']}"
+                                        + (f", {row['reason']} at {row['t_loss_s']!r} s"
+                                           if row["status"] == "lost" else "")})
+    comment = (f"Flight {flight} of campaign {name} (code {meta['code_version']}), written by\n"
+               f"'quadftc campaign scenario'. Fly it over MAVLink:\n"
+               f"  quadftc run {out} --law {row['law']} --preset {meta['preset']}")
+    out.write_text(scenario_toml(sc, veh.name, comment), encoding="utf-8")
+    return out, row
+
+
+def scenario_main(args) -> int:
+    out, row = write_flight_scenario(args.db, args.flight, args.output)
+    from .store import Store
+    st = Store.open(args.db)
+    preset = st.meta()["preset"]
+    st.conn.close()
+    print(f"{out}: flight {args.flight} ({row['law']}), {row['status']}"
+          + (f" ({row['reason']} at t = {row['t_loss_s']:g} s)" if row["status"] == "lost"
+             else ""))
+    print(f"fly it: quadftc run {out} --law {row['law']} --preset {preset}")
+    return 0
+
+
+def flight_row_from_log(db, flight: int, log, scenario) -> dict:
+    """The outcome columns a flight log (e.g. rebuilt from an MCAP by ``quadftc run``) gives
+    under campaign ``db``'s criteria."""
+    from .outcome import outcome_row
+    from .spec import Criteria
+    from .store import Store
+    st = Store.open(db)
+    try:
+        crit = Criteria(**json.loads(st.meta()["criteria_json"]))
+    finally:
+        st.conn.close()
+    v = scenario.vehicle
+    return outcome_row(log, crit, scenario.faults.onsets(), (v.u_min, v.u_max), scenario.dt_s)
+
+
+def verify_main(args) -> int:
+    """Recompute a flight's row from its MCAP and compare with the database."""
+    from ..recording.flightlog import load_flight
+    from ..scenario import load_scenario
+    from .store import OUTCOME_COLUMNS, Store
+    st = Store.open(args.db)
+    try:
+        row = _flight_row(st, args.flight)
+    finally:
+        st.conn.close()
+    log = load_flight(args.mcap)[0]
+    sc = load_scenario(args.scenario)
+    got = flight_row_from_log(args.db, args.flight, log, sc)
+    diff = [(c, row[c], got.get(c)) for c, _ in OUTCOME_COLUMNS if row[c] != got.get(c)]
+    for c, a, b in diff:
+        print(f"  {c}: database {a!r}, flight log {b!r}")
+    print(f"flight {args.flight}: {'identical' if not diff else f'{len(diff)} columns differ'}")
+    return 0 if not diff else 1
+
+
+ACTIONS = {
+    # action -> (parser builder, function, help)
+    "report": (lambda p: (p.add_argument("db"),
+                          p.add_argument("--figures", default=None,
+                                         help="PNG directory (default: DB_figures/ beside it)"),
+                          p.add_argument("--no-figures", action="store_true"),
+                          p.add_argument("--json", default=None, help="write the numbers")),
+               report_main, "success rates with Wilson 95 % intervals, quantiles, figures"),
+    "export": (lambda p: (p.add_argument("db"),
+                          p.add_argument("--csv", required=True, help="output CSV file")),
+               export_main, "every row as CSV"),
+    "scenario": (lambda p: (p.add_argument("db"), p.add_argument("flight", type=int),
+                            p.add_argument("-o", "--output", default=None,
+                                           help="scenario file (default NAME_flightID.toml)")),
+                 scenario_main, "write one flight as a scenario file for 'quadftc run'"),
+    "verify": (lambda p: (p.add_argument("db"), p.add_argument("flight", type=int),
+                          p.add_argument("scenario", help="the file 'campaign scenario' wrote"),
+                          p.add_argument("mcap", help="the flight 'quadftc run' recorded")),
+               verify_main, "recompute a flight's row from its MCAP and compare"),
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("campaign", help="fault campaigns: many flights over random faults",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    rest = list(args.rest)
+    if rest and rest[0] in ACTIONS:
+        build, func, helptext = ACTIONS[rest[0]]
+        ap = argparse.ArgumentParser(prog=f"quadftc campaign {rest[0]}", description=helptext)
+        build(ap)
+        return func(ap.parse_args(rest[1:]))
+    ap = argparse.ArgumentParser(prog="quadftc campaign", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    _run_parser(ap)
+    if not rest:
+        ap.print_help()
+        return 2
+    return run_main(ap.parse_args(rest))
