@@ -29,7 +29,8 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float, float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return p, max(0.0, c - h), min(1.0, c + h)
+    # at 0 and n the bound is exactly 0 or 1 (the formula gives it up to rounding)
+    return p, 0.0 if k == 0 else max(0.0, c - h), 1.0 if k == n else min(1.0, c + h)
 
 
 def _post_rmse(r: dict) -> float | None:
@@ -253,7 +254,9 @@ def export_csv(store: Store, path) -> int:
     return len(rows)
 
 
-def report(db, figures_dir=None, json_path=None, stream=sys.stdout) -> dict:
+def report(db, figures_dir=None, json_path=None, stream=...) -> dict:
+    """Table to ``stream`` (default: stdout at call time; None: silent), figures, JSON."""
+    stream = sys.stdout if stream is ... else stream
     st = Store.open(db)
     try:
         s = summarise(st)

@@ -57,7 +57,8 @@ class Progress:
     """flights done, rate, ETA on stderr: one rewritten line on a terminal, else a line per
     10 %."""
 
-    def __init__(self, name: str, total: int, stream=sys.stderr, enabled: bool = True):
+    def __init__(self, name: str, total: int, stream=None, enabled: bool = True):
+        stream = sys.stderr if stream is None else stream
         self.name, self.total, self.stream, self.enabled = name, total, stream, enabled
         self.t0 = time.perf_counter()
         self.tty = enabled and hasattr(stream, "isatty") and stream.isatty()
@@ -92,7 +93,7 @@ class Progress:
 
 
 def run_campaign(c, db_path, engine, *, resume: bool = False, chunk: int | None = None,
-                 target_chunk_s: float = 2.0, progress: bool = True, stream=sys.stderr,
+                 target_chunk_s: float = 2.0, progress: bool = True, stream=None,
                  limit: int | None = None) -> RunStats:
     """Fly every flight of campaign ``c`` that has no row in ``db_path`` on ``engine``.
 
@@ -164,8 +165,8 @@ def run_campaign(c, db_path, engine, *, resume: bool = False, chunk: int | None 
         except KeyboardInterrupt:
             interrupted = True
             st.interrupted = True
-            if stream is not None and progress:
-                stream.write("\ninterrupted: finishing the chunks already running "
+            if progress:
+                bar.stream.write("\ninterrupted: finishing the chunks already running "
                              "(Ctrl-C again to stop now)\n")
             try:
                 for f in list(pending):
