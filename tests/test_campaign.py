@@ -277,3 +277,11 @@ def test_report_export_and_wilson(tmp_path, tiny, capsys):
     assert wilson(0, 10)[1] == 0.0 and wilson(0, 10)[2] == pytest.approx(0.2775, abs=1e-4)
     assert wilson(10, 10)[2] == 1.0 and wilson(10, 10)[1] == pytest.approx(0.7225, abs=1e-4)
     assert math.isnan(wilson(0, 0)[0])
+
+
+def test_severities_survive_mavlink_float32(tiny):
+    """A loss travels as float32 over MAVLink; the vehicle reads back the shortest decimal."""
+    from quadftc_sitl.link.vehicle_node import f32_decimal
+    sev = [s for j in range(200) for s in sample_case(tiny, j).severity]
+    assert len(set(sev)) > 100
+    assert all(f32_decimal(float(np.float32(s))) == s for s in sev)

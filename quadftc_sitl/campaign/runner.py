@@ -169,9 +169,8 @@ def run_campaign(c, db_path, engine, *, resume: bool = False, chunk: int | None 
                 bar.stream.write("\ninterrupted: finishing the chunks already running "
                              "(Ctrl-C again to stop now)\n")
             try:
-                for f in list(pending):
-                    if f.cancel():
-                        pending.pop(f)
+                for f in list(pending):   # chunks not started yet are dropped
+                    f.cancel()
                 deadline = time.perf_counter() + 120
                 while pending and time.perf_counter() < deadline:
                     for f in [f for f in pending if f.done()]:

@@ -34,8 +34,9 @@ A distribution is a number (constant), ``{ uniform = [lo, hi] }`` or
 produce is checked against the range the scenario loader accepts, so any sampled flight can be
 written as a scenario file and flown with ``quadftc run``.
 
-The base scenario gives the vehicle, the reference and dt; its own faults, disturbance, inertia
-mismatch and initial attitude are replaced by the sampled ones.
+Severities are drawn to four decimals (see SEVERITY_DECIMALS). The base scenario gives the
+vehicle, the reference and dt; its own faults, disturbance, inertia mismatch and initial
+attitude are replaced by the sampled ones.
 """
 from __future__ import annotations
 
@@ -50,6 +51,12 @@ from ..core.faults import Disturbance, FaultEvent, FaultSchedule, N_MOTORS
 from ..scenario import Scenario, load_scenario
 
 CAMPAIGN_DIR = Path(__file__).resolve().parents[2] / "campaigns"
+
+# Severities are drawn to 1e-4: MAVLink carries a fault's loss as float32
+# (MAV_CMD_INJECT_FAILURE param4), and the vehicle reads back the shortest decimal of that
+# float32 (link.vehicle_node.f32_decimal), so a 4-decimal loss arrives exactly and the flight
+# over UDP equals the campaign's flight bit for bit. A full-precision double would not.
+SEVERITY_DECIMALS = 4
 
 
 # ----------------------------------------------------------------------------- distributions
@@ -354,7 +361,7 @@ def sample_case(c: Campaign, case: int) -> FlightParams:
     n = int(round(s.faulty_motors.draw(rng)))
     order = rng.permutation(len(s.motor_ids))
     motors = tuple(sorted(s.motor_ids[i] for i in order[:n]))
-    sev_all = [s.severity.draw(rng) for _ in range(N_MOTORS)]
+    sev_all = [round(s.severity.draw(rng), SEVERITY_DECIMALS) for _ in range(N_MOTORS)]
     ons_all = [s.onset_s.draw(rng) for _ in range(N_MOTORS)]
     inter = bool(rng.random() < s.intermittent)
     on_s, off_s = s.on_s.draw(rng), s.off_s.draw(rng)
