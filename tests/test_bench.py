@@ -41,10 +41,17 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     assert all(v > 0 for v in rss.values())
     for k in ("short", "long"):
         assert all(v > 0 for v in res["memory"][k]["peak_rss_mib"].values())
+    # 8 campaigns: local pool and Dask, chunk overhead, memory per worker
+    camp = res["campaign"]
+    for k in ("local", "dask"):
+        assert camp[k]["flights"] > 0 and camp[k]["flights_per_min"] > 0, camp[k]
+        assert camp[k]["overhead_s"] > 0 and camp[k]["worker_rss_mib"]
+    assert camp["dask_over_local"] > 0
     # the table has every row and the verdict column
     for label in ("1 raw UDP round trip, spinning", "2 lockstep SITL + MCAP",
                   "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
                   "5 controller step nn_anftsmc", "6 MCAP write", "6 recorder frame path",
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
+                  "8 campaign, local pool", "8 campaign, Dask", "8 chunk overhead, dask",
                   "met?"):
         assert label in p.stdout, label

@@ -62,6 +62,14 @@ def tiny(tmp_path_factory, root):
     return load_campaign(write_campaign(tmp_path_factory.mktemp("tiny"), root))
 
 
+@pytest.fixture(scope="module")
+def tiny_db(tmp_path_factory, tiny):
+    """The tiny campaign flown once, in this process, one flight per chunk."""
+    db = tmp_path_factory.mktemp("tinydb") / "tiny.db"
+    run_campaign(tiny, db, InlineEngine(), chunk=1, progress=False)
+    return db
+
+
 def rows_of(db):
     with sqlite3.connect(db) as c:
         return c.execute(f"SELECT {', '.join(NAMES)} FROM flights ORDER BY flight").fetchall()
@@ -162,8 +170,9 @@ def test_every_flight_round_trips_through_a_scenario_file(tmp_path, tiny):
 
 # ------------------------------------------------------------------------------- outcomes
 
-def test_outcome_rules_on_a_lost_and_a_kept_flight(tiny):
-    rows = [fly_one(tiny, i) for i in range(tiny.total)]
+def test_outcome_rules_on_a_lost_and_a_kept_flight(tiny, tiny_db):
+    rows = Store.open(tiny_db).rows()
+    assert rows[3] == {k: fly_one(tiny, 3).get(k) for k in NAMES}   # the row is fly_one's
     st = {r["status"] for r in rows}
     assert st == {"ok", "lost"}, "the tiny campaign has both outcomes"
     c = tiny.criteria
@@ -178,9 +187,9 @@ def test_outcome_rules_on_a_lost_and_a_kept_flight(tiny):
             assert r["rmse_post_roll_rad"] is None      # no fault: no post-fault window
 
 
-def test_loss_is_the_first_violation_and_early_stop_changes_nothing(tiny):
+def test_loss_is_the_first_violation_and_early_stop_changes_nothing(tiny, tiny_db):
     """A lost flight's row describes it up to its loss: cut later, it is the same row."""
-    lost = next(i for i in range(tiny.total) if fly_one(tiny, i)["status"] == "lost")
+    lost = next(r["flight"] for r in Store.open(tiny_db).rows() if r["status"] == "lost")
     case, law = tiny.flight(lost)
     sc = flight_scenario(tiny, sample_case(tiny, case))
     log = simulate(sc, law)
@@ -219,9 +228,9 @@ def test_a_flight_that_raises_is_an_error_row_and_the_chunk_goes_on(tiny):
 
 # ------------------------------------------------------------------------ store and runner
 
-def test_same_rows_whatever_the_workers_and_chunks(tmp_path, tiny):
-    a, b, c = (tmp_path / f"{x}.db" for x in "abc")
-    run_campaign(tiny, a, InlineEngine(), chunk=1, progress=False)
+def test_same_rows_whatever_the_workers_and_chunks(tmp_path, tiny, tiny_db):
+    a = tiny_db
+    b, c = (tmp_path / f"{x}.db" for x in "bc")
     eng = LocalEngine(2)
     try:
         run_campaign(tiny, b, eng, chunk=3, progress=False)
@@ -233,9 +242,8 @@ def test_same_rows_whatever_the_workers_and_chunks(tmp_path, tiny):
     assert meta_of(a) == meta_of(b) == meta_of(c)
 
 
-def test_resume_flies_only_what_is_missing(tmp_path, tiny):
-    whole, part = tmp_path / "whole.db", tmp_path / "part.db"
-    run_campaign(tiny, whole, InlineEngine(), progress=False)
+def test_resume_flies_only_what_is_missing(tmp_path, tiny, tiny_db):
+    whole, part = tiny_db, tmp_path / "part.db"
     st = run_campaign(tiny, part, InlineEngine(), chunk=2, limit=4, progress=False)
     assert st.done == 4 and len(rows_of(part)) == 4
     with pytest.raises(ConfigError, match="--resume"):
@@ -254,9 +262,8 @@ def test_resume_refuses_a_changed_campaign(tmp_path, root, tiny):
         run_campaign(changed, db, InlineEngine(), resume=True, progress=False)
 
 
-def test_report_export_and_wilson(tmp_path, tiny, capsys):
-    db = tmp_path / "r.db"
-    run_campaign(tiny, db, InlineEngine(), progress=False)
+def test_report_export_and_wilson(tmp_path, tiny, tiny_db, capsys):
+    db = tiny_db
     s = report(db, tmp_path / "figs", tmp_path / "r.json")
     out = capsys.readouterr().out
     assert "NN-ANFTSMC" in out and "SMC" in out and "Wilson" in out

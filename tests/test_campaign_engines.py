@@ -55,10 +55,10 @@ def wait_for(pred, timeout_s, what):
 
 @pytest.fixture(scope="module")
 def camp(tmp_path_factory, root):
-    """The tiny campaign, and a longer one (20 cases, 40 flights) to interrupt."""
+    """The tiny campaign, and a longer one (12 cases, 24 flights) to interrupt."""
     d = tmp_path_factory.mktemp("engines")
     tiny = load_campaign(write_campaign(d, root))
-    long_path = write_campaign(d, root, TINY.replace("flights = 5", "flights = 20"),
+    long_path = write_campaign(d, root, TINY.replace("flights = 5", "flights = 12"),
                                name="long.toml")
     ref = {}
     for name, c in (("tiny", tiny), ("long", load_campaign(long_path))):
@@ -93,14 +93,10 @@ def cluster(tmp_path_factory):
             c.wait_for_workers(2, timeout=90)
         yield dict(address=addr, workers=workers)
     finally:
-        for p in procs[::-1]:
+        for p in procs[::-1]:      # ours: no graceful shutdown needed
             if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
                 p.kill()
+            p.wait(10)
 
 
 def test_dask_gives_the_local_results(cluster, camp):
@@ -151,12 +147,12 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(camp):
     p = _campaign_proc([str(camp["long_path"]), "--workers", "1", "--chunk", "2", "--db",
                         str(db), "--quiet"])
     try:
-        wait_for(lambda: count(db) >= 6, 120, "the first chunks")
+        wait_for(lambda: count(db) >= 4, 120, "the first chunks")
     finally:
         p.send_signal(signal.SIGKILL)
         p.communicate(timeout=30)
     n = count(db)
-    assert 6 <= n < camp["long"].total and n % 2 == 0      # whole chunks only
+    assert 4 <= n < camp["long"].total and n % 2 == 0      # whole chunks only
     r = subprocess.run(QUADFTC + ["campaign", str(camp["long_path"]), "--workers", "1",
                                   "--db", str(db), "--resume", "--quiet"],
                        capture_output=True, text=True, timeout=300)
@@ -193,7 +189,7 @@ def test_ctrl_c_stops_cleanly_and_resume_completes(camp):
 def test_unreachable_scheduler_is_a_clear_error(camp):
     port = free_tcp_port()      # nothing listens there
     r = subprocess.run(QUADFTC + ["campaign", str(camp["long_path"]), "--scheduler",
-                                  f"tcp://127.0.0.1:{port}", "--db",
+                                  f"tcp://127.0.0.1:{port}", "--scheduler-timeout", "1", "--db",
                                   str(camp["dir"] / "never.db")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2

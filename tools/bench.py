@@ -28,6 +28,11 @@ Figures:
     FlightLog and report afterwards (VmHWM reset with /proc/self/clear_refs); and memory
     flatness: a 1-minute flight vs a long one (as long as fits the budget, up to 10 min),
     recording on, each process within 10 %
+ 8. fault campaigns (``quadftc_sitl.campaign.bench``): flights per minute of the envelope
+    campaign's 100 s flights on the local process pool and on a Dask cluster of as many
+    single-threaded workers on 127.0.0.1, the same flights (Dask >= 0.9 of local); the
+    overhead of one chunk on each engine (an empty chunk's round trip) against a 2 s chunk;
+    each worker's memory after its first and last chunk; database bytes per row
 """
 from __future__ import annotations
 
@@ -343,7 +348,23 @@ def rows(res: dict) -> list[tuple]:
                         f"{b:.1f} MiB ({mem['long']['sim_s']:.0f} s)",
                         f"{a:.1f} MiB ({mem['short']['sim_s']:.0f} s)", f"{b / a:.3f}",
                         "<= 1.10", b / a <= 1.10))
+    out += campaign_rows(res)
     return out
+
+
+def campaign_figures(quick: bool, in_process_rtf: float) -> dict:
+    """8: the campaign runner's throughput, local pool vs Dask (see the module docstring)."""
+    from quadftc_sitl.campaign.bench import throughput
+    workers = os.cpu_count() or 2
+    if quick:
+        return throughput(2 * workers, workers, quick=True)
+    flight_s = 100.0 / max(in_process_rtf, 1e-3)          # wall seconds per 100 s flight
+    return throughput(max(3 * workers, round(20.0 * workers / flight_s)), workers)
+
+
+def campaign_rows(res: dict) -> list[tuple]:
+    from quadftc_sitl.campaign.bench import rows as _rows
+    return _rows(res["campaign"]) if "campaign" in res else []
 
 
 def table(res: dict) -> str:
@@ -408,6 +429,8 @@ def main(argv=None) -> int:
             var = lockstep(full, work, kw.pop("record", "vehicle"), ab, **kw)
             res[f"ab_{key}"] = {"before": var, "now": ref}
             stages.append((f"ab_{key}", time.perf_counter() - t0))
+        # 8 fault campaigns: local pool vs Dask (sized from (4): about 20 s of work each)
+        stage("campaign", campaign_figures, q, res["in_process"]["real_time_factor"])
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0
         rtf = res["lockstep_recorded"]["real_time_factor"]

@@ -27,6 +27,8 @@ def _run_parser(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", default=None,
                    help="a Dask distributed scheduler, e.g. tcp://127.0.0.1:8786, instead of "
                         "the local pool")
+    p.add_argument("--scheduler-timeout", type=float, default=10.0,
+                   help="seconds to wait for the scheduler (default 10)")
     p.add_argument("--out", default=DEFAULT_OUT,
                    help=f"directory of the database DIR/<campaign>.db (default {DEFAULT_OUT})")
     p.add_argument("--db", default=None, help="the database file itself (overrides --out)")
@@ -55,7 +57,7 @@ def run_main(args) -> int:
         raise ConfigError("--chunk must be at least 1")
     c = load_campaign(resolve_campaign(args.spec))
     db = Path(args.db) if args.db else Path(args.out) / f"{c.name}.db"
-    engine = make_engine(args.workers, args.scheduler)
+    engine = make_engine(args.workers, args.scheduler, args.scheduler_timeout)
     where = f"Dask at {args.scheduler}" if args.scheduler else \
         ("this process" if engine.workers == 1 else "a local pool")
     if not args.quiet:

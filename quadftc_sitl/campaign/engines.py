@@ -156,8 +156,9 @@ class DaskEngine:
         self.client.close()
 
 
-def make_engine(workers: int | None = None, scheduler: str | None = None):
+def make_engine(workers: int | None = None, scheduler: str | None = None,
+                timeout_s: float = 10.0):
     if scheduler:
-        return DaskEngine(scheduler)
+        return DaskEngine(scheduler, timeout_s)
     n = workers or os.cpu_count() or 1
     return InlineEngine() if n == 1 else LocalEngine(n)

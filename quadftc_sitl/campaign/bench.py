@@ -1,0 +1,175 @@
+"""Campaign throughput for ``tools/bench.py``: the local pool against Dask, side by side.
+
+* flights per minute of the envelope campaign's flights (100 s at 1 kHz), on the local process
+  pool and on a Dask cluster of as many single-threaded workers started on 127.0.0.1 (a
+  scheduler and worker processes, as a user would start them), the same flights on each;
+* the overhead of one chunk on each engine: the round trip of a chunk with no flight in it
+  (pickling the campaign, the hop to a worker and back), beside the work in a chunk;
+* memory per worker: its resident set after its first and its last chunk;
+* database bytes per row.
+
+Engines are started and warmed up (one empty chunk per worker) before the clock starts: the
+figures are the steady state a long campaign sees.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .engines import DaskEngine, LocalEngine
+from .runner import run_campaign
+from .spec import CAMPAIGN_DIR, load_campaign
+from .store import db_size
+
+
+def _free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+class LocalCluster:
+    """``dask scheduler`` and N ``dask worker --nthreads 1`` processes on 127.0.0.1."""
+
+    def __init__(self, workers: int, directory: Path):
+        bindir = Path(sys.executable).parent
+        port = _free_port()
+        self.address = f"tcp://127.0.0.1:{port}"
+        quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=directory)
+        self.procs = [subprocess.Popen([str(bindir / "dask"), "scheduler", "--host",
+                                        "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                                       **quiet)]
+        for i in range(workers):
+            self.procs.append(subprocess.Popen(
+                [str(bindir / "dask"), "worker", self.address, "--nthreads", "1", "--no-nanny",
+                 "--no-dashboard", "--host", "127.0.0.1", "--local-directory",
+                 str(directory / f"w{i}")], **quiet))
+        from distributed import Client
+        with Client(self.address, timeout="60s") as c:
+            c.wait_for_workers(workers, timeout=120)
+
+    def close(self) -> None:
+        for p in self.procs[::-1]:
+            if p.poll() is None:
+                p.kill()
+            p.wait(10)
+
+
+def chunk_overhead_s(engine, c, n: int = 30) -> float:
+    """Median round trip of a chunk with no flight (submit -> result), one at a time."""
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        f = engine.submit(c, [])
+        while not f.done():
+            time.sleep(0.0005)
+        f.result()
+        out.append(time.perf_counter() - t0)
+    return statistics.median(out)
+
+
+def _warm(engine, c) -> None:
+    fs = [engine.submit(c, []) for _ in range(engine.workers)]
+    for f in fs:
+        while not f.done():
+            time.sleep(0.005)
+        f.result()
+
+
+def _one(engine, c, db: Path, flights: int) -> dict:
+    _warm(engine, c)
+    st = run_campaign(c, db, engine, limit=flights, progress=False)
+    mem = {pid: (v[0] / 1024, v[-1] / 1024, len(v)) for pid, v in st.worker_rss_kb.items()}
+    return dict(flights=st.done, wall_s=st.wall_s, chunks=st.chunks,
+                flights_per_min=st.done / st.wall_s * 60,
+                work_s=st.work_s, busy=st.work_s / (st.wall_s * engine.workers),
+                flight_s_median=statistics.median(st.flight_s),
+                worker_rss_mib={str(k): {"first_chunk": a, "last_chunk": b, "chunks": n}
+                                for k, (a, b, n) in mem.items()},
+                db_bytes_per_row=db_size(db) / max(1, st.done),
+                overhead_s=chunk_overhead_s(engine, c))
+
+
+def throughput(flights: int, workers: int = 2, quick: bool = False, dask: bool = True) -> dict:
+    """Fly ``flights`` flights of the envelope campaign (``quick``: the smoke campaign's 3 s
+    flights) on the local pool, then the same on Dask."""
+    c = load_campaign(CAMPAIGN_DIR / ("smoke.toml" if quick else "envelope.toml"))
+    c = dataclasses.replace(c, flights=max(c.flights, flights))
+    res = {"campaign": c.name, "flight_s_simulated": c.duration_s, "steps": c.steps,
+           "workers": workers}
+    with tempfile.TemporaryDirectory(prefix="quadftc-campaign-bench-") as tmp:
+        d = Path(tmp)
+        eng = LocalEngine(workers)
+        try:
+            res["local"] = _one(eng, c, d / "local.db", flights)
+        finally:
+            eng.close()
+        if dask:
+            cl = LocalCluster(workers, d)
+            try:
+                eng = DaskEngine(cl.address)
+                try:
+                    res["dask"] = _one(eng, c, d / "dask.db", flights)
+                finally:
+                    eng.close()
+            finally:
+                cl.close()
+    for k in ("local", "dask"):
+        if k in res:
+            # a chunk of the default size (about 2 s of work) against its overhead
+            res[k]["overhead_per_2s_chunk"] = res[k]["overhead_s"] / 2.0
+    if "dask" in res:
+        res["dask_over_local"] = res["dask"]["flights_per_min"] / res["local"]["flights_per_min"]
+    return res
+
+
+def rows(res: dict) -> list[tuple]:
+    """Rows for tools/bench.py's table: (figure, value, baseline, ratio, target, met)."""
+    out = []
+    lo = res["local"]
+    scale = 100.0 / res["flight_s_simulated"]     # in flights of 100 s
+    unit = "flights of 100 s/min" if scale == 1.0 else \
+        f"flights/min ({res['flight_s_simulated']:g} s flights)"
+    out.append(("8 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}",
+                f"{res['workers']} workers", f"busy {100 * lo['busy']:.0f} %",
+                ">= 500/min" if scale == 1.0 else "", lo["flights_per_min"] >= 500
+                if scale == 1.0 else None))
+    if "dask" in res:
+        da = res["dask"]
+        out.append(("8 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
+                    f"{lo['flights_per_min']:.1f} (local)", f"{res['dask_over_local']:.2f}",
+                    ">= 0.9", res["dask_over_local"] >= 0.9))
+    for k in ("local", "dask"):
+        if k in res:
+            x = res[k]
+            out.append((f"8 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
+                        f"{1e3 * x['flight_s_median']:.0f} ms/flight",
+                        f"{100 * x['overhead_per_2s_chunk']:.2f} % of a 2 s chunk", "< 1 %",
+                        x["overhead_per_2s_chunk"] < 0.01))
+            for pid, m in x["worker_rss_mib"].items():
+                if m["chunks"] >= 2:
+                    r = m["last_chunk"] / m["first_chunk"]
+                    out.append((f"8 memory flat, {k} worker {pid}",
+                                f"{m['last_chunk']:.1f} MiB (chunk {m['chunks']})",
+                                f"{m['first_chunk']:.1f} MiB (chunk 1)", f"{r:.3f}",
+                                "<= 1.10", r <= 1.10))
+    out.append(("8 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
+    return out
+
+
+if __name__ == "__main__":   # python -m quadftc_sitl.campaign.bench [FLIGHTS]
+    import json
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 8
+    r = throughput(n, os.cpu_count() or 2)
+    print(json.dumps(r, indent=1))
+    for row in rows(r):
+        print(row)
