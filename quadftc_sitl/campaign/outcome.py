@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from ..analysis.metrics import AXES, effort
+from ..analysis.metrics import AXES
 from .spec import Criteria
 
 EPS = 1e-9
@@ -49,34 +49,61 @@ def in_recovery(t: np.ndarray, onsets, recovery_s: float) -> np.ndarray:
     return out
 
 
-def judge(log, crit: Criteria, onsets) -> tuple[str, str | None, int | None]:
-    """("ok" | "lost", reason, index of the step of loss)."""
-    t = np.asarray(log.t, dtype=float)
-    att = np.asarray(log.attitude, dtype=float)
-    e = np.asarray(log.error, dtype=float)
-    u = np.asarray(log.motors, dtype=float)
-    with np.errstate(invalid="ignore"):
-        bad_num = ~(np.isfinite(att).all(1) & np.isfinite(e).all(1) & np.isfinite(u).all(1))
-        tilt = np.abs(att[:, :2]).max(1) > crit.tilt_rad
-        judged = (t >= crit.skip_s - EPS) & ~in_recovery(t, onsets, crit.recovery_s)
-        over = np.abs(e) > crit.attitude_error_rad
-        err = judged & over.any(1)
+# Arrays are handled transposed, one contiguous row per axis or motor ((3, n), (4, n)):
+# numpy's reductions across a few long rows are several times faster than along the short
+# axis of (n, 3), and this runs once per flight on 100,000 samples.
+
+def _finite_cols(*arrays) -> np.ndarray | None:
+    """Samples where some array has a non-finite value; None if every value is finite (the
+    common case, checked with one sum per array)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        if all(np.isfinite(a.sum()) for a in arrays):
+            return None
+    bad = np.zeros(arrays[0].shape[1], dtype=bool)
+    for a in arrays:
+        bad |= ~np.isfinite(a).all(0)
+    return bad
+
+
+def _judge(t, att, abs_e, u, crit: Criteria, onsets):
+    """``att`` (3, n), ``abs_e`` (3, n), ``u`` (4, n), transposed."""
     cands = []
-    i = _first(bad_num)
-    if i is not None:
+    bad = _finite_cols(att, abs_e, u)
+    if bad is not None:
+        i = _first(bad)
         cands.append((i, 0, "non-finite state"))
-    i = _first(tilt)
-    if i is not None:
-        ax = AXES[int(np.argmax(np.abs(att[i, :2])))]
-        cands.append((i, 1, f"tilt: |{ax}| > {crit.tilt_rad:g} rad"))
-    i = _first(err)
-    if i is not None:
-        ax = AXES[int(np.argmax(over[i]))]
-        cands.append((i, 2, f"attitude error: |e {ax}| > {crit.attitude_error_rad:g} rad"))
+    with np.errstate(invalid="ignore"):
+        tilt = np.maximum(np.abs(att[0]), np.abs(att[1]))
+        i = _first(tilt > crit.tilt_rad)
+        if i is not None:
+            ax = AXES[0 if abs(att[0, i]) >= abs(att[1, i]) else 1]
+            cands.append((i, 1, f"tilt: |{ax}| > {crit.tilt_rad:g} rad"))
+        judged = t >= crit.skip_s - EPS
+        judged &= ~in_recovery(t, onsets, crit.recovery_s)
+        i = _first(judged & (abs_e.max(0) > crit.attitude_error_rad))
+        if i is not None:
+            ax = AXES[int(np.argmax(abs_e[:, i]))]
+            cands.append((i, 2, f"attitude error: |e {ax}| > {crit.attitude_error_rad:g} rad"))
     if not cands:
         return "ok", None, None
     i, _, why = min(cands)
     return "lost", why, i
+
+
+def _arrays(log):
+    """t (n,), attitude (3, n), |error| (3, n), error (3, n), motors (4, n)."""
+    t = np.asarray(log.t, dtype=float)
+    att = np.ascontiguousarray(np.asarray(log.attitude, dtype=float).T)
+    e = np.ascontiguousarray(np.asarray(log.error, dtype=float).T)
+    u = np.ascontiguousarray(np.asarray(log.motors, dtype=float).T)
+    with np.errstate(invalid="ignore"):
+        return t, att, np.abs(e), e, u
+
+
+def judge(log, crit: Criteria, onsets) -> tuple[str, str | None, int | None]:
+    """("ok" | "lost", reason, index of the step of loss)."""
+    t, att, abs_e, _e, u = _arrays(log)
+    return _judge(t, att, abs_e, u, crit, onsets)
 
 
 def _v(x) -> float | None:
@@ -84,40 +111,46 @@ def _v(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _window(e: np.ndarray, m: np.ndarray, name: str) -> dict:
+def _window(e2: np.ndarray, abs_e: np.ndarray, a: int, b: int, name: str) -> dict:
+    """RMSE and peak |error| per axis over samples a..b-1 (None if empty)."""
     out = {}
-    sel = e[m]
+    if b > a:
+        rm = np.sqrt(e2[:, a:b].sum(1) / (b - a))
+        pk = abs_e[:, a:b].max(1)
     for k, ax in enumerate(AXES):
-        if len(sel):
-            col = sel[:, k]
-            out[f"rmse_{name}_{ax}_rad"] = _v(np.sqrt(np.mean(col * col)))
-            out[f"peak_{name}_{ax}_rad"] = _v(np.max(np.abs(col)))
-        else:
-            out[f"rmse_{name}_{ax}_rad"] = out[f"peak_{name}_{ax}_rad"] = None
+        out[f"rmse_{name}_{ax}_rad"] = _v(rm[k]) if b > a else None
+        out[f"peak_{name}_{ax}_rad"] = _v(pk[k]) if b > a else None
     return out
 
 
 def outcome_row(log, crit: Criteria, onsets, u_limits, dt_s: float) -> dict:
     """The outcome columns of a flight's database row (see the module docstring)."""
-    status, reason, i_loss = judge(log, crit, onsets)
-    n = len(log.t) if i_loss is None else i_loss + 1
-    t = np.asarray(log.t[:n], dtype=float)
-    e = np.asarray(log.error[:n], dtype=float)
-    u = np.asarray(log.motors[:n], dtype=float)
-    on = sorted(float(o) for o in onsets)
-    first = on[0] if on else math.inf
-    after_skip = t >= crit.skip_s - EPS
-    row = dict(status=status, reason=reason,
-               t_loss_s=None if i_loss is None else float(t[i_loss]),
-               steps=n, flown_s=n * dt_s)
+    t, att, abs_e, e, u = _arrays(log)
     with np.errstate(invalid="ignore", over="ignore"):
-        row.update(_window(e, after_skip & (t < first - EPS), "pre"))
-        row.update(_window(e, t >= first - EPS, "post"))
-        judged_e = np.abs(e[after_skip])
-        row["peak_error_rad"] = _v(np.max(judged_e)) if judged_e.size else None
-        ef = effort(t[after_skip], u[after_skip], *u_limits)
-    row["tv_per_s"] = _v(ef["tv_per_s_total"])
-    row["rms_dev"] = _v(np.mean(ef["rms_dev"]))
-    row["sat_frac"] = None if ef["sat_frac"] is None else _v(ef["sat_frac"])
+        status, reason, i_loss = _judge(t, att, abs_e, u, crit, onsets)
+        n = len(t) if i_loss is None else i_loss + 1
+        t, e, u, abs_e = t[:n], e[:, :n], u[:, :n], abs_e[:, :n]
+        e2 = e * e
+        on = sorted(float(o) for o in onsets)
+        # t is increasing: windows are index ranges
+        i_skip = int(np.searchsorted(t, crit.skip_s - EPS, side="left"))
+        i_first = int(np.searchsorted(t, on[0] - EPS, side="left")) if on else n
+        row = dict(status=status, reason=reason,
+                   t_loss_s=None if i_loss is None else float(t[i_loss]),
+                   steps=n, flown_s=n * dt_s)
+        row.update(_window(e2, abs_e, i_skip, max(i_skip, i_first), "pre"))
+        row.update(_window(e2, abs_e, i_first, n, "post"))
+        row["peak_error_rad"] = _v(abs_e[:, i_skip:].max()) if n > i_skip else None
+        # effort after skip_s
+        us = u[:, i_skip:]
+        if us.shape[1] >= 2:
+            dur = float(t[-1] - t[i_skip])
+            row["tv_per_s"] = _v(np.abs(np.diff(us, axis=1)).sum() / dur)
+            row["rms_dev"] = _v(us.std(axis=1).mean())
+            lo, hi = u_limits
+            tol = 1e-6 * (hi - lo)
+            row["sat_frac"] = _v(((us <= lo + tol) | (us >= hi - tol)).any(0).mean())
+        else:
+            row["tv_per_s"] = row["rms_dev"] = row["sat_frac"] = None
     row["error"] = None
     return row
