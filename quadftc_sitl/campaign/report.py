@@ -88,6 +88,20 @@ def summarise(store: Store, n_bins: int = 10) -> dict:
             rn = rk + sum(_in_bin(r["severity"], a, b) for r in lost)
             p, plo, phi = wilson(rk, rn)
             by_sev.append(dict(lo=a, hi=b, kept=rk, n=rn, rate=p, low=plo, high=phi))
+        def group(sel):
+            k_, n_ = sum(sel(r) for r in kept), sum(sel(r) for r in kept + lost)
+            sev = []
+            for a, b in bins:
+                rk = sum(sel(r) and _in_bin(r["severity"], a, b) for r in kept)
+                rn = rk + sum(sel(r) and _in_bin(r["severity"], a, b) for r in lost)
+                sev.append(((a + b) / 2, wilson(rk, rn)[0], rn))
+            p_, lo_, hi_ = wilson(k_, n_)
+            return dict(kept=k_, n=n_, rate=p_, low=lo_, high=hi_, boundary_50=boundary(sev))
+        by_motor = {str(m): group(lambda r, m=m: r["motors"] == str(m)) for m in range(1, 5)}
+        by_kind = {"permanent": group(lambda r: r["n_faulty"] > 0 and not r["intermittent"]),
+                   "intermittent": group(lambda r: r["n_faulty"] > 0 and bool(r["intermittent"])),
+                   "no fault": group(lambda r: r["n_faulty"] == 0),
+                   "two or more motors": group(lambda r: r["n_faulty"] >= 2)}
         reasons: dict[str, int] = {}
         for r in lost:
             key = (r["reason"] or "").split(":")[0]
@@ -100,7 +114,7 @@ def summarise(store: Store, n_bins: int = 10) -> dict:
             boundary_50=boundary([((d["lo"] + d["hi"]) / 2, d["rate"], d["n"]) for d in by_sev]),
             lowest_lost_severity=min(lost_sev) if lost_sev else None,
             highest_kept_severity=max(kept_sev) if kept_sev else None,
-            lost_reasons=reasons,
+            lost_reasons=reasons, by_motor=by_motor, by_kind=by_kind,
             t_loss_after_onset_s=_q([r["t_loss_s"] - r["onset_s"] for r in lost
                                      if r["onset_s"] is not None and r["t_loss_s"] is not None]),
             post_rmse_rad=_q([_post_rmse(r) for r in kept]),
@@ -156,6 +170,14 @@ def format_report(s: dict) -> str:
                      + ("" if tl is None else f", median {tl:.2f} s after the onset")
                      + ("" if lo_l is None else f"; lowest lost severity {lo_l:.3f}")
                      + ("" if hi_k is None else f"; highest kept {hi_k:.3f}"))
+        bm = [f"M{m} {'-' if g['boundary_50'] is None else format(g['boundary_50'], '.2f')}"
+              f" (n={g['n']})" for m, g in d["by_motor"].items() if g["n"]]
+        if bm:
+            lines.append("    50 % boundary by motor (one faulty motor): " + ", ".join(bm))
+        bk = [f"{k} {_pct(g['rate']).strip()} [{_pct(g['low']).strip()}, "
+              f"{_pct(g['high']).strip()}] n={g['n']}" for k, g in d["by_kind"].items()
+              if g["n"]]
+        lines.append("    success: " + "; ".join(bk))
         if d["errors"]:
             lines.append(f"    errors: {d['errors']}, e.g. {d['errors_examples'][0]}")
     return "\n".join(lines)
