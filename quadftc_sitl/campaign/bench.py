@@ -139,30 +139,30 @@ def rows(res: dict) -> list[tuple]:
     scale = 100.0 / res["flight_s_simulated"]     # in flights of 100 s
     unit = "flights of 100 s/min" if scale == 1.0 else \
         f"flights/min ({res['flight_s_simulated']:g} s flights)"
-    out.append(("8 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}",
+    out.append(("9 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}",
                 f"{res['workers']} workers", f"busy {100 * lo['busy']:.0f} %",
                 ">= 500/min" if scale == 1.0 else "", lo["flights_per_min"] >= 500
                 if scale == 1.0 else None))
     if "dask" in res:
         da = res["dask"]
-        out.append(("8 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
+        out.append(("9 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
                     f"{lo['flights_per_min']:.1f} (local)", f"{res['dask_over_local']:.2f}",
                     ">= 0.9", res["dask_over_local"] >= 0.9))
     for k in ("local", "dask"):
         if k in res:
             x = res[k]
-            out.append((f"8 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
+            out.append((f"9 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
                         f"{1e3 * x['flight_s_median']:.0f} ms/flight",
                         f"{100 * x['overhead_per_2s_chunk']:.2f} % of a 2 s chunk", "< 1 %",
                         x["overhead_per_2s_chunk"] < 0.01))
             for pid, m in x["worker_rss_mib"].items():
                 if m["chunks"] >= 2:
                     r = m["last_chunk"] / m["first_chunk"]
-                    out.append((f"8 memory flat, {k} worker {pid}",
+                    out.append((f"9 memory flat, {k} worker {pid}",
                                 f"{m['last_chunk']:.1f} MiB (chunk {m['chunks']})",
                                 f"{m['first_chunk']:.1f} MiB (chunk 1)", f"{r:.3f}",
                                 "<= 1.10", r <= 1.10))
-    out.append(("8 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
+    out.append(("9 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
     return out
 
 
