@@ -36,8 +36,8 @@ Figures:
  9. fault campaigns (``quadftc_sitl.campaign.bench``): flights per minute of the envelope
     campaign's 100 s flights on the local process pool and on a Dask cluster of as many
     single-threaded workers on 127.0.0.1, the same flights (Dask >= 0.9 of local); the
-    overhead of one chunk on each engine (an empty chunk's round trip) against a 2 s chunk;
-    each worker's memory after its first and last chunk; database bytes per row
+    overhead of one chunk on each engine (an empty chunk's round trip) against a 3 s chunk;
+    each worker's memory after its third and last chunk; database bytes per row
 """
 from __future__ import annotations
 

@@ -5,7 +5,8 @@
   scheduler and worker processes, as a user would start them), the same flights on each;
 * the overhead of one chunk on each engine: the round trip of a chunk with no flight in it
   (pickling the campaign, the hop to a worker and back), beside the work in a chunk;
-* memory per worker: its resident set after its first and its last chunk;
+* memory per worker: its resident set after its third chunk (by then it has loaded every law's
+  compiled loop) and after its last;
 * database bytes per row.
 
 Engines are started and warmed up (one empty chunk per worker) before the clock starts: the
@@ -24,7 +25,7 @@ import time
 from pathlib import Path
 
 from .engines import DaskEngine, LocalEngine
-from .runner import run_campaign
+from .runner import DEFAULT_CHUNK_S, run_campaign
 from .spec import CAMPAIGN_DIR, load_campaign
 from .store import db_size
 
@@ -88,12 +89,16 @@ def _warm(engine, c) -> None:
 def _one(engine, c, db: Path, flights: int) -> dict:
     _warm(engine, c)
     st = run_campaign(c, db, engine, limit=flights, progress=False)
-    mem = {pid: (v[0] / 1024, v[-1] / 1024, len(v)) for pid, v in st.worker_rss_kb.items()}
+    # a worker loads each law's compiled flight loop the first time it flies that law: compare
+    # its memory once it has flown a few chunks (every law, in consecutive flight ids) with the
+    # end
+    mem = {pid: (v[min(2, len(v) - 1)] / 1024, v[-1] / 1024, len(v))
+           for pid, v in st.worker_rss_kb.items()}
     return dict(flights=st.done, wall_s=st.wall_s, chunks=st.chunks,
                 flights_per_min=st.done / st.wall_s * 60,
                 work_s=st.work_s, busy=st.work_s / (st.wall_s * engine.workers),
                 flight_s_median=statistics.median(st.flight_s),
-                worker_rss_mib={str(k): {"first_chunk": a, "last_chunk": b, "chunks": n}
+                worker_rss_mib={str(k): {"chunk_3": a, "last_chunk": b, "chunks": n}
                                 for k, (a, b, n) in mem.items()},
                 db_bytes_per_row=db_size(db) / max(1, st.done),
                 overhead_s=chunk_overhead_s(engine, c))
@@ -125,8 +130,8 @@ def throughput(flights: int, workers: int = 2, quick: bool = False, dask: bool =
                 cl.close()
     for k in ("local", "dask"):
         if k in res:
-            # a chunk of the default size (about 2 s of work) against its overhead
-            res[k]["overhead_per_2s_chunk"] = res[k]["overhead_s"] / 2.0
+            # a chunk of the default size (about 3 s of work) against its overhead
+            res[k]["overhead_per_chunk"] = res[k]["overhead_s"] / DEFAULT_CHUNK_S
     if "dask" in res:
         res["dask_over_local"] = res["dask"]["flights_per_min"] / res["local"]["flights_per_min"]
     return res
@@ -153,14 +158,14 @@ def rows(res: dict) -> list[tuple]:
             x = res[k]
             out.append((f"9 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
                         f"{1e3 * x['flight_s_median']:.0f} ms/flight",
-                        f"{100 * x['overhead_per_2s_chunk']:.2f} % of a 2 s chunk", "< 1 %",
-                        x["overhead_per_2s_chunk"] < 0.01))
+                        f"{100 * x['overhead_per_chunk']:.2f} % of a {DEFAULT_CHUNK_S:g} s chunk",
+                        "< 1 %", x["overhead_per_chunk"] < 0.01))
             for pid, m in x["worker_rss_mib"].items():
-                if m["chunks"] >= 2:
-                    r = m["last_chunk"] / m["first_chunk"]
+                if m["chunks"] >= 4:
+                    r = m["last_chunk"] / m["chunk_3"]
                     out.append((f"9 memory flat, {k} worker {pid}",
                                 f"{m['last_chunk']:.1f} MiB (chunk {m['chunks']})",
-                                f"{m['first_chunk']:.1f} MiB (chunk 1)", f"{r:.3f}",
+                                f"{m['chunk_3']:.1f} MiB (chunk 3)", f"{r:.3f}",
                                 "<= 1.10", r <= 1.10))
     out.append(("9 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
     return out

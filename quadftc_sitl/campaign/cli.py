@@ -36,8 +36,8 @@ def _run_parser(p: argparse.ArgumentParser) -> None:
                    help="continue a campaign's database: fly only the flights without a row")
     p.add_argument("--chunk", type=int, default=None,
                    help="flights per chunk (default: adaptive, about --chunk-seconds of work)")
-    p.add_argument("--chunk-seconds", type=float, default=2.0,
-                   help="target work per chunk when adaptive (default 2 s)")
+    p.add_argument("--chunk-seconds", type=float, default=None,
+                   help="target work per chunk when adaptive (default 3 s)")
     p.add_argument("--limit", type=int, default=None,
                    help="fly at most this many flights now (continue later with --resume)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -49,7 +49,7 @@ def _sigterm(signum, frame):
 
 def run_main(args) -> int:
     from .engines import make_engine
-    from .runner import EngineFailure, run_campaign
+    from .runner import DEFAULT_CHUNK_S, EngineFailure, run_campaign
     from .spec import load_campaign, resolve_campaign
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers must be at least 1")
@@ -68,7 +68,7 @@ def run_main(args) -> int:
     old = signal.signal(signal.SIGTERM, _sigterm)
     try:
         st = run_campaign(c, db, engine, resume=args.resume, chunk=args.chunk,
-                          target_chunk_s=args.chunk_seconds, progress=not args.quiet,
+                          target_chunk_s=args.chunk_seconds or DEFAULT_CHUNK_S, progress=not args.quiet,
                           limit=args.limit)
     except KeyboardInterrupt:
         print(f"stopped; the database {db} is consistent: continue with "

@@ -1,8 +1,8 @@
 """Run a campaign: the flights without a row, in chunks, on an engine, into the database.
 
 Chunks are runs of consecutive flight ids. Their size adapts to the measured time per flight so
-that a chunk takes about ``target_chunk_s`` of work (scheduling overhead per chunk is a few
-milliseconds: well under 1 %), without making the tail of the campaign wait on one big chunk.
+that a chunk takes about ``target_chunk_s`` (3 s) of work (scheduling overhead per chunk is a few
+milliseconds locally, ~20 ms on Dask: under 1 %), without making the tail of the campaign wait on one big chunk.
 Chunking never changes a result: a flight's row depends on the campaign file and its id only.
 About two chunks per worker are in flight at any time, so no worker waits for the next one.
 
@@ -20,6 +20,12 @@ from dataclasses import asdict, dataclass, field
 
 from .spec import scenario_toml
 from .store import SCHEMA_VERSION, Store, code_version
+
+
+# about this much work per chunk: a Dask chunk's round trip is ~20 ms on a loaded 2-core machine
+# (tools/bench.py, figure 9), so 3 s keeps it under 1 %; a SIGKILL loses at most one or two
+# chunks per worker, and Ctrl-C waits for at most one chunk
+DEFAULT_CHUNK_S = 3.0
 
 
 def campaign_meta(c) -> dict[str, str]:
@@ -93,7 +99,7 @@ class Progress:
 
 
 def run_campaign(c, db_path, engine, *, resume: bool = False, chunk: int | None = None,
-                 target_chunk_s: float = 2.0, progress: bool = True, stream=None,
+                 target_chunk_s: float = DEFAULT_CHUNK_S, progress: bool = True, stream=None,
                  limit: int | None = None) -> RunStats:
     """Fly every flight of campaign ``c`` that has no row in ``db_path`` on ``engine``.
 
