@@ -137,37 +137,42 @@ def throughput(flights: int, workers: int = 2, quick: bool = False, dask: bool =
     return res
 
 
-def rows(res: dict) -> list[tuple]:
-    """Rows for tools/bench.py's table: (figure, value, baseline, ratio, target, met)."""
+def rows(res: dict, today_rtf: float | None = None) -> list[tuple]:
+    """Rows for tools/bench.py's table: (figure, value, baseline, ratio, target, met).
+    ``today_rtf``: the pre-compiled core's in-process real-time factor measured in the same run;
+    its campaign rate is estimated as that many flight-seconds per second on every worker."""
     out = []
     lo = res["local"]
-    scale = 100.0 / res["flight_s_simulated"]     # in flights of 100 s
-    unit = "flights of 100 s/min" if scale == 1.0 else \
+    full = res["flight_s_simulated"] == 100.0
+    unit = "flights of 100 s/min" if full else \
         f"flights/min ({res['flight_s_simulated']:g} s flights)"
-    out.append(("9 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}",
-                f"{res['workers']} workers", f"busy {100 * lo['busy']:.0f} %",
-                ">= 500/min" if scale == 1.0 else "", lo["flights_per_min"] >= 500
-                if scale == 1.0 else None))
+    base, ratio = f"{res['workers']} workers, busy {100 * lo['busy']:.0f} %", ""
+    if today_rtf and full:
+        est = 60.0 * res["workers"] * today_rtf / 100.0
+        base = f"today's core ~{est:.0f}/min (4 today x {res['workers']} workers)"
+        ratio = f"{lo['flights_per_min'] / est:.0f}x"
+    out.append(("10 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}", base, ratio,
+                ">= 500/min" if full else "", lo["flights_per_min"] >= 500 if full else None))
     if "dask" in res:
         da = res["dask"]
-        out.append(("9 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
+        out.append(("10 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
                     f"{lo['flights_per_min']:.1f} (local)", f"{res['dask_over_local']:.2f}",
                     ">= 0.9", res["dask_over_local"] >= 0.9))
     for k in ("local", "dask"):
         if k in res:
             x = res[k]
-            out.append((f"9 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
+            out.append((f"10 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
                         f"{1e3 * x['flight_s_median']:.0f} ms/flight",
                         f"{100 * x['overhead_per_chunk']:.2f} % of a {DEFAULT_CHUNK_S:g} s chunk",
                         "< 1 %", x["overhead_per_chunk"] < 0.01))
             for pid, m in x["worker_rss_mib"].items():
                 if m["chunks"] >= 4:
                     r = m["last_chunk"] / m["chunk_3"]
-                    out.append((f"9 memory flat, {k} worker {pid}",
+                    out.append((f"10 memory flat, {k} worker {pid}",
                                 f"{m['last_chunk']:.1f} MiB (chunk {m['chunks']})",
                                 f"{m['chunk_3']:.1f} MiB (chunk 3)", f"{r:.3f}",
                                 "<= 1.10", r <= 1.10))
-    out.append(("9 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
+    out.append(("10 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
     return out
 
 
