@@ -55,10 +55,12 @@ def wait_for(pred, timeout_s, what):
 
 @pytest.fixture(scope="module")
 def camp(tmp_path_factory, root):
-    """The tiny campaign, and a longer one (12 cases, 24 flights) to interrupt."""
+    """The tiny campaign, and a longer one (12 cases, 24 flights of 30 s: about a second of
+    work with the compiled core) to interrupt while it runs."""
     d = tmp_path_factory.mktemp("engines")
     tiny = load_campaign(write_campaign(d, root))
-    long_path = write_campaign(d, root, TINY.replace("flights = 5", "flights = 12"),
+    long_path = write_campaign(d, root, TINY.replace("flights = 5", "flights = 12")
+                               .replace("duration_s = 2.0", "duration_s = 30.0"),
                                name="long.toml")
     ref = {}
     for name, c in (("tiny", tiny), ("long", load_campaign(long_path))):
