@@ -152,10 +152,14 @@ def _events(scenario: Scenario):
 
 
 def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | None = None,
-             progress=None, **overrides) -> FlightLog:
+             progress=None, stop=None, **overrides) -> FlightLog:
     """Fly ``scenario`` with ``law`` (a registered name or ``package.module:Class``) in process.
     ``steps`` shortens the flight (tests); ``progress(k, n)`` is called every few thousand steps.
-    ``extra`` of the log holds the flight's counters (refused commands/states)."""
+    ``stop(out, k0, k1)``, if given, is called after each piece of steps k0..k1-1 has been flown
+    (``out``: the :class:`FlightArrays` being filled); it returns None to go on or a step
+    i in [k0, k1) to end the flight there (the log then holds steps 0..i): a campaign stops a
+    flight once it is lost. ``extra`` of the log holds the flight's counters (refused
+    commands/states)."""
     fc = build_controller(scenario, law, preset, **overrides)
     plant = _build_plant(scenario)
     n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
@@ -166,17 +170,23 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
                 (fc.const, fc.ref_offsets, fc.ref_sines), (plant.const, plant.arrays),
                 _events(scenario))
         k = 0
+        pieces = progress is not None or stop is not None
         while k < n:
-            k1 = min(n, k + PROGRESS_EVERY) if progress is not None else n
+            k1 = min(n, k + PROGRESS_EVERY) if pieces else n
             if progress is not None:
                 progress(k, n)
             got = type(lw).fly(*args, k, k1, out)
+            if stop is not None and got > k:
+                i = stop(out, k, got)
+                if i is not None:
+                    n = int(i) + 1
+                    break
             if got < k1:
                 n = got
                 break
             k = k1
     else:
-        n = _python_loop(scenario, fc, plant, n, out, progress)
+        n = _python_loop(scenario, fc, plant, n, out, progress, stop)
     c = out.counters
     return FlightLog(lw.name, scenario.name, out.t[:n], out.attitude[:n], out.reference[:n],
                      out.error[:n], out.motors[:n], out.losses[:n],
@@ -186,7 +196,7 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
                       "refused_states": int(c[C_REFUSED_STATES])})
 
 
-def _python_loop(scenario, fc, plant, n, out, progress) -> int:
+def _python_loop(scenario, fc, plant, n, out, progress, stop=None) -> int:
     """The same steps as the compiled loop, for a plain-Python law (slower, same functions)."""
     events = list(scenario.faults.events)
     ei = 0
@@ -220,4 +230,8 @@ def _python_loop(scenario, fc, plant, n, out, progress) -> int:
         out.counters[C_STEPS] += 1
         if progress is not None and k % PROGRESS_EVERY == 0:
             progress(k, n)
+        if stop is not None and ((k + 1) % PROGRESS_EVERY == 0 or k + 1 == n):
+            i = stop(out, (k // PROGRESS_EVERY) * PROGRESS_EVERY, k + 1)
+            if i is not None:
+                return int(i) + 1
     return n

@@ -18,7 +18,7 @@ from quadftc_sitl.campaign.runner import run_campaign
 from quadftc_sitl.campaign.spec import (flight_scenario, load_campaign, sample_case,
                                         scenario_toml)
 from quadftc_sitl.campaign.store import NAMES, Store
-from quadftc_sitl.core.sim import simulate
+from quadftc_sitl.sim import simulate
 from quadftc_sitl.scenario import load_scenario
 
 # 2 s flights, 5 cases x 2 laws: a campaign of about a second on one core, with kept and lost
@@ -292,3 +292,42 @@ def test_severities_survive_mavlink_float32(tiny):
     sev = [s for j in range(200) for s in sample_case(tiny, j).severity]
     assert len(set(sev)) > 100
     assert all(f32_decimal(float(np.float32(s))) == s for s in sev)
+
+
+def test_early_stop_gives_the_rows_of_flights_flown_to_the_end(tiny, tiny_db):
+    """The stored rows (flights stopped at their loss) equal rows of the same flights flown
+    to the end and judged afterwards; a stopped flight is shorter; kept flights are whole."""
+    from quadftc_sitl.campaign.outcome import EarlyStop
+    rows = Store.open(tiny_db).rows()
+    assert any(r["status"] == "lost" for r in rows)
+    for r in rows:
+        case, law = tiny.flight(r["flight"])
+        sc = flight_scenario(tiny, sample_case(tiny, case))
+        on, lim = sc.faults.onsets(), (sc.vehicle.u_min, sc.vehicle.u_max)
+        full = simulate(sc, law, tiny.preset)
+        assert len(full.t) == tiny.steps
+        got = outcome_row(full, tiny.criteria, on, lim, sc.dt_s)
+        assert {k: r[k] for k in got} == got, r["flight"]
+        stopped = simulate(sc, law, tiny.preset, stop=EarlyStop(tiny.criteria, on))
+        assert len(stopped.t) == r["steps"]
+        assert np.array_equal(stopped.attitude, full.attitude[:r["steps"]])
+
+
+def test_a_lost_flight_is_not_flown_past_the_piece_where_it_was_lost(tmp_path, root, tiny,
+                                                                      tiny_db):
+    from quadftc_sitl.campaign.outcome import EarlyStop
+    from quadftc_sitl.sim import PROGRESS_EVERY
+    c = dataclasses.replace(tiny, duration_s=12.0)            # 12,000 steps: three pieces
+    lost = next(r for r in Store.open(tiny_db).rows() if r["status"] == "lost")
+    case, law = c.flight(lost["flight"])
+    sc = flight_scenario(c, sample_case(c, case))
+    calls = []
+    es = EarlyStop(c.criteria, sc.faults.onsets())
+
+    def stop(out, k0, k1):
+        calls.append((k0, k1))
+        return es(out, k0, k1)
+
+    log = simulate(sc, law, c.preset, stop=stop)
+    assert len(log.t) == lost["steps"] < PROGRESS_EVERY      # lost within the first piece
+    assert calls == [(0, PROGRESS_EVERY)]                    # and nothing flown after it

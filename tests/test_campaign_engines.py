@@ -19,7 +19,7 @@ from quadftc_sitl.campaign.engines import DaskEngine, InlineEngine
 from quadftc_sitl.campaign.runner import run_campaign
 from quadftc_sitl.campaign.spec import flight_scenario, load_campaign, sample_case
 from quadftc_sitl.campaign.store import OUTCOME_COLUMNS
-from quadftc_sitl.core.sim import simulate
+from quadftc_sitl.sim import simulate
 from quadftc_sitl.scenario import load_scenario
 from _sitl import assert_same_flight
 from test_campaign import TINY, meta_of, rows_of, write_campaign

@@ -1,6 +1,7 @@
 """Campaign throughput for ``tools/bench.py``: the local pool against Dask, side by side.
 
-* flights per minute of the envelope campaign's flights (100 s at 1 kHz), on the local process
+* flights per minute of the envelope campaign's flights (100 s at 1 kHz; a lost flight stops at
+  its loss, so the same rate is also given in whole flights' worth of steps), on the local process
   pool and on a Dask cluster of as many single-threaded workers started on 127.0.0.1 (a
   scheduler and worker processes, as a user would start them), the same flights on each;
 * the overhead of one chunk on each engine: the round trip of a chunk with no flight in it
@@ -86,9 +87,23 @@ def _warm(engine, c) -> None:
         f.result()
 
 
-def _one(engine, c, db: Path, flights: int) -> dict:
-    _warm(engine, c)
-    st = run_campaign(c, db, engine, limit=flights, progress=False)
+def _one(engine, c, db: Path, flights: int, st=None) -> dict:
+    """Fly the next ``flights`` flights of ``db`` on ``engine`` (``st``: the totals so far)."""
+    s = run_campaign(c, db, engine, limit=flights, progress=False, resume=db.exists())
+    if st is None:
+        return s
+    st.done += s.done
+    st.steps += s.steps
+    st.chunks += s.chunks
+    st.wall_s += s.wall_s
+    st.work_s += s.work_s
+    st.flight_s += s.flight_s
+    for pid, v in s.worker_rss_kb.items():
+        st.worker_rss_kb.setdefault(pid, []).extend(v)
+    return st
+
+
+def _figures(engine, c, db: Path, st) -> dict:
     # a worker loads each law's compiled flight loop the first time it flies that law: compare
     # its memory once it has flown a few chunks (every law, in consecutive flight ids) with the
     # end
@@ -96,6 +111,8 @@ def _one(engine, c, db: Path, flights: int) -> dict:
            for pid, v in st.worker_rss_kb.items()}
     return dict(flights=st.done, wall_s=st.wall_s, chunks=st.chunks,
                 flights_per_min=st.done / st.wall_s * 60,
+                # lost flights stop at their loss: the same rate in whole flights' worth of steps
+                full_flights_per_min=st.steps / c.steps / st.wall_s * 60,
                 work_s=st.work_s, busy=st.work_s / (st.wall_s * engine.workers),
                 flight_s_median=statistics.median(st.flight_s),
                 worker_rss_mib={str(k): {"chunk_3": a, "last_chunk": b, "chunks": n}
@@ -104,29 +121,37 @@ def _one(engine, c, db: Path, flights: int) -> dict:
                 overhead_s=chunk_overhead_s(engine, c))
 
 
-def throughput(flights: int, workers: int = 2, quick: bool = False, dask: bool = True) -> dict:
+def throughput(flights: int, workers: int = 2, quick: bool = False, dask: bool = True,
+               rounds: int = 3) -> dict:
     """Fly ``flights`` flights of the envelope campaign (``quick``: the smoke campaign's 3 s
-    flights) on the local pool, then the same on Dask."""
+    flights) on the local pool and the same flights on Dask, in ``rounds`` alternating
+    segments (local, Dask, local, ...) so that a change of load on a shared machine falls on
+    both engines alike."""
     c = load_campaign(CAMPAIGN_DIR / ("smoke.toml" if quick else "envelope.toml"))
     c = dataclasses.replace(c, flights=max(c.flights, flights))
     res = {"campaign": c.name, "flight_s_simulated": c.duration_s, "steps": c.steps,
-           "workers": workers}
+           "workers": workers, "rounds": rounds}
+    seg = [flights // rounds + (1 if i < flights % rounds else 0) for i in range(rounds)]
     with tempfile.TemporaryDirectory(prefix="quadftc-campaign-bench-") as tmp:
         d = Path(tmp)
-        eng = LocalEngine(workers)
+        engines = {"local": LocalEngine(workers)}
+        cl = None
         try:
-            res["local"] = _one(eng, c, d / "local.db", flights)
+            if dask:
+                cl = LocalCluster(workers, d)
+                engines["dask"] = DaskEngine(cl.address)
+            for e in engines.values():
+                _warm(e, c)
+            tot = {k: None for k in engines}
+            for n in seg:
+                for k, e in engines.items():
+                    tot[k] = _one(e, c, d / f"{k}.db", n, tot[k])
+            for k, e in engines.items():
+                res[k] = _figures(e, c, d / f"{k}.db", tot[k])
         finally:
-            eng.close()
-        if dask:
-            cl = LocalCluster(workers, d)
-            try:
-                eng = DaskEngine(cl.address)
-                try:
-                    res["dask"] = _one(eng, c, d / "dask.db", flights)
-                finally:
-                    eng.close()
-            finally:
+            for e in engines.values():
+                e.close()
+            if cl is not None:
                 cl.close()
     for k in ("local", "dask"):
         if k in res:
@@ -153,6 +178,8 @@ def rows(res: dict, today_rtf: float | None = None) -> list[tuple]:
         ratio = f"{lo['flights_per_min'] / est:.0f}x"
     out.append(("10 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}", base, ratio,
                 ">= 500/min" if full else "", lo["flights_per_min"] >= 500 if full else None))
+    out.append(("  ... in whole flights' steps (no early stop)",
+                f"{lo['full_flights_per_min']:.1f} {unit}", "", "", "", None))
     if "dask" in res:
         da = res["dask"]
         out.append(("10 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",

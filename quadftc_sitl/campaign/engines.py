@@ -17,7 +17,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 
 from ..config import ConfigError
-from .outcome import outcome_row
+from .outcome import EarlyStop, outcome_row
 from .spec import Campaign, flight_scenario
 
 
@@ -28,10 +28,7 @@ class EngineError(ConfigError):
 # ------------------------------------------------------------------------------ the work
 
 def _simulate():
-    try:                       # the flight core's new home (compiled-core issue) ...
-        from ..sim import simulate
-    except ImportError:        # ... or the in-process loop of today
-        from ..core.sim import simulate
+    from ..sim import simulate
     return simulate
 
 
@@ -42,10 +39,11 @@ def fly_one(c: Campaign, flight_id: int) -> dict:
     row = dict(flight=flight_id, law=law, **p.row())
     try:
         sc = flight_scenario(c, p)
-        log = _simulate()(sc, law, c.preset)
+        onsets = sc.faults.onsets()
+        # a lost flight ends at its step of loss: the row is the same as flown to the end
+        log = _simulate()(sc, law, c.preset, stop=EarlyStop(c.criteria, onsets))
         v = sc.vehicle
-        row.update(outcome_row(log, c.criteria, sc.faults.onsets(), (v.u_min, v.u_max),
-                               sc.dt_s))
+        row.update(outcome_row(log, c.criteria, onsets, (v.u_min, v.u_max), sc.dt_s))
     except Exception as e:   # noqa: BLE001 - any failure of one flight is that flight's row
         row.update(status="error", reason="raised", error=f"{type(e).__name__}: {e}")
     return row

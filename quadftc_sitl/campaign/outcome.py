@@ -12,7 +12,8 @@ A flight is **lost** at the first step where any of these holds (the campaign fi
 Otherwise it **kept control**. Being lost is final: the row describes the flight up to and
 including the step of loss (``t_loss_s``) and no further, so a flight core that stops computing a
 flight at that step (early stop) gives exactly the same row as one that flies to the end; kept
-flights are never cut. Everything is vectorised numpy over the whole log.
+flights are never cut (:class:`EarlyStop` is that stop, for ``simulate(stop=...)``). Everything
+is vectorised numpy over the whole log.
 
 Figures per row, over the flight as judged (cut at the loss):
 windows ``pre`` (``skip_s`` to the first fault change) and ``post`` (first fault change to the
@@ -104,6 +105,27 @@ def judge(log, crit: Criteria, onsets) -> tuple[str, str | None, int | None]:
     """("ok" | "lost", reason, index of the step of loss)."""
     t, att, abs_e, _e, u = _arrays(log)
     return _judge(t, att, abs_e, u, crit, onsets)
+
+
+class EarlyStop:
+    """``simulate(..., stop=EarlyStop(criteria, onsets))``: ends a flight at its step of loss.
+
+    Every rule is a test of one sample (its time, attitude, error and motor commands; the
+    recovery windows depend on the time and the fault changes only), so judging each piece of
+    the flight as it is flown finds exactly the step :func:`judge` finds on the whole log, and
+    the row computed from the stopped flight equals the row of the flight flown to the end."""
+
+    def __init__(self, crit: Criteria, onsets):
+        self.crit, self.onsets = crit, list(onsets)
+
+    def __call__(self, out, k0: int, k1: int) -> int | None:
+        t = np.asarray(out.t[k0:k1], dtype=float)
+        att = np.ascontiguousarray(out.attitude[k0:k1].T)
+        e = np.ascontiguousarray(out.error[k0:k1].T)
+        u = np.ascontiguousarray(out.motors[k0:k1].T)
+        with np.errstate(invalid="ignore"):
+            status, _, i = _judge(t, att, np.abs(e), u, self.crit, self.onsets)
+        return None if status == "ok" else k0 + i
 
 
 def _v(x) -> float | None:

@@ -45,6 +45,7 @@ def campaign_meta(c) -> dict[str, str]:
 @dataclass
 class RunStats:
     done: int = 0                  # flights stored in this run
+    steps: int = 0                 # steps they flew (a lost flight stops at its loss)
     total_todo: int = 0
     already: int = 0               # rows present before (resume)
     lost: int = 0
@@ -139,6 +140,7 @@ def run_campaign(c, db_path, engine, *, resume: bool = False, chunk: int | None 
             nonlocal per_flight
             store.add_rows(res.rows)
             st.done += len(res.rows)
+            st.steps += sum(r.get("steps") or 0 for r in res.rows)
             st.chunks += 1
             st.work_s += res.wall_s
             st.flight_s.extend(res.flight_s)
