@@ -21,6 +21,7 @@ from .controllers.closedloop import (C_REFUSED_COMMANDS, C_REFUSED_STATES, C_STE
                                      flight_arrays)
 from .controllers.flight import FlightController
 from .core import jit
+from .core.jit import entry
 from .core.plant import Plant
 from .core.vehicle import Mixer
 from .core.wire import (HilState, Observation, decode_motors, decode_state_into_obs,
@@ -129,7 +130,8 @@ def controller_step(fc: FlightController, hil: HilState) -> tuple[Observation, t
     decode_state_into_obs(hil, fc.obs)
     u = fc.update_array()
     v = fc.vehicle
-    return observation_of(fc.obs), encode_motors(u, v.u_min, v.u_max)
+    return observation_of(fc.obs), encode_motors(u, v.u_min, v.u_max,
+                                                 v.command_map == "speed")
 
 
 def vehicle_step(plant: Plant, controls):
@@ -137,7 +139,7 @@ def vehicle_step(plant: Plant, controls):
     (NaN, inf, outside [0, 1]) is refused and counted; the plant holds the last good one.
     Returns the motor commands taken, or None if the command was refused."""
     v = plant.vehicle
-    u = decode_motors(controls, v.u_min, v.u_max)
+    u = decode_motors(controls, v.u_min, v.u_max, speed=v.command_map == "speed")
     if u is None:
         plant.accept(None)   # counts the refusal in plant.rejected_commands
     plant.step(u)
@@ -160,22 +162,26 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
     i in [k0, k1) to end the flight there (the log then holds steps 0..i): a campaign stops a
     flight once it is lost. ``extra`` of the log holds the flight's counters (refused
     commands/states)."""
-    fc = build_controller(scenario, law, preset, **overrides)
+    ensure_compiled()
+    fc = _build_controller(scenario, law, preset, **overrides)
     plant = _build_plant(scenario)
     n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
     lw = fc.law
     out = flight_arrays(n, len(lw.INTERNALS))
-    if lw.compiled:
+    # the compiled loop maps commands linearly in thrust; a rotor-speed map (Gazebo's) flies
+    # the same steps through the Python wrappers
+    if lw.compiled and scenario.vehicle.command_map != "speed":
         args = ((lw.g, lw.model, lw.dt, lw.torque_limit, lw.state),
                 (fc.const, fc.ref_offsets, fc.ref_sines), (plant.const, plant.arrays),
                 _events(scenario))
+        fly = entry(type(lw).fly, *args, 0, 0, out, key=type(lw))
         k = 0
         pieces = progress is not None or stop is not None
         while k < n:
             k1 = min(n, k + PROGRESS_EVERY) if pieces else n
             if progress is not None:
                 progress(k, n)
-            got = type(lw).fly(*args, k, k1, out)
+            got = fly(*args, k, k1, out)
             if stop is not None and got > k:
                 i = stop(out, k, got)
                 if i is not None:
@@ -207,11 +213,7 @@ def _python_loop(scenario, fc, plant, n, out, progress, stop=None) -> int:
             plant.faults.set(events[ei].motor, events[ei].loss)
             ei += 1
         hil = vehicle_observation(plant)
-        try:
-            obs, controls = controller_step(fc, hil)
-        except ValueError:
-            out.counters[C_REFUSED_STATES] += 1
-            return k
+        obs, controls = controller_step(fc, hil)   # a law's bad output: ValueError, said so
         out.losses[k] = plant.faults.loss
         u_wire = vehicle_step(plant, controls)
         if u_wire is None:

@@ -31,6 +31,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
         drag_coefficient=rotor.number("drag_coefficient", lo=0, lo_open=True),
         u_min=rotor.number("u_min", 0.0, lo=0),
         u_max=rotor.number("u_max", lo=0, lo_open=True),
+        command_map=rotor.string("command", "thrust", choices=("thrust", "speed")),
         drag=tuple(drag.number(k, 0.0, lo=0) for k in
                    ("k1_N_s_m", "k2_N_s_m", "k3_N_s_m",
                     "k4_N_m_s_rad", "k5_N_m_s_rad", "k6_N_m_s_rad")),
@@ -42,6 +43,7 @@ def load_vehicle(path: str | Path) -> Vehicle:
         motors.append(Motor(id=mt.integer("id", lo=1, hi=4), x_m=mt.number("x_m"),
                             y_m=mt.number("y_m"), spin=mt.string("spin", choices=("cw", "ccw"))))
         mt.done()
+    t.raw("sensors", None)   # the sensor model's table: read by core.sensors.sensor_model
     t.done()
     if sorted(m.id for m in motors) != [1, 2, 3, 4]:
         raise ConfigError(f"{path}: key 'motor': needs exactly four motors with ids 1, 2, 3, 4 "

@@ -1,12 +1,13 @@
-"""``quadftc controller``: one control law behind the sim link (MAVLink system 1, component 1).
+"""``quadftc controller``: one control law behind the sim link (MAVLink system 1, component 191).
 
 Built like ``core.sim.build_controller`` (nominal vehicle model from the vehicle file, reference
 from the scenario). Per HIL_STATE_QUATERNION it steps the law once (``core.sim.controller_step``)
 and answers HIL_ACTUATOR_CONTROLS echoing the state's time_usec; a repeated state (same
 time_usec: the vehicle re-sent it after a timeout) is answered from the cache *without* stepping
-the law again, which keeps lockstep deterministic. It never talks to a ground station itself:
-the vehicle relays its gain parameters, SET_ATTITUDE_TARGET, ATTITUDE_TARGET and STATUSTEXT
-(see ``link/__init__.py``).
+the law again, which keeps lockstep deterministic. It is its own MAVLink component
+(MAV_COMP_ID_ONBOARD_COMPUTER, HEARTBEAT MAV_TYPE_ONBOARD_CONTROLLER / MAV_AUTOPILOT_INVALID)
+with its own parameter list, its gains; it talks only on the sim link and the vehicle forwards
+its frames to and from the ground stations like a MAVLink router (``relay.py``).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from .options import (OptionError, add_controller_link_args, impair_from_args, k
                       timeout_s)
 
 M = mavlink
-SYSID, COMPID = 1, 1
+SYSID, COMPID = 1, M.MAV_COMP_ID_ONBOARD_COMPUTER   # relay.CTL_COMPID
 MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 FLAGS = M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 REAL32 = M.MAV_PARAM_TYPE_REAL32
@@ -144,7 +145,8 @@ class ControllerNode(NodeBase):
         if self.record_internals:
             v = fc.vehicle
             vals = [obs.t_s, *obs.attitude, *st.reference, *st.error,
-                    *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max)]
+                    *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max,
+                                                             speed=v.command_map == "speed")]
             for vv in self.law.internals().values():
                 vals.extend(vv)
             # formatted here, after the answer went out (the vehicle is integrating meanwhile),
@@ -214,8 +216,27 @@ class ControllerNode(NodeBase):
                         % tuple(math.degrees(a) for a in (roll, pitch, yaw)))
 
     # -- dispatch -------------------------------------------------------------------------
+    @staticmethod
+    def for_us(m, broadcast: bool = True) -> bool:
+        """Addressed to this component (or, with ``broadcast``, to every component)."""
+        ts = getattr(m, "target_system", 0)
+        tc = getattr(m, "target_component", 0)
+        return ts in (0, SYSID) and (tc == COMPID or (broadcast and tc == 0))
+
     def handle(self, m) -> None:
         t = m.get_type()
+        if t == "SET_ATTITUDE_TARGET":   # for the vehicle's attitude loop: ours
+            self.handle_setpoint(m)
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            # only those addressed to us: a broadcast command is the vehicle's to answer
+            if self.for_us(m, broadcast=False):
+                self.sim.send(M.MAVLink_command_ack_message(
+                    m.command, M.MAV_RESULT_UNSUPPORTED, 0, 0, m.get_srcSystem(),
+                    m.get_srcComponent()), self.last_ns)
+            return
+        if not self.for_us(m):
+            return
         if t == "PARAM_REQUEST_LIST":
             for i in range(len(self.name_list)):
                 self.send_param(i)
@@ -228,12 +249,6 @@ class ControllerNode(NodeBase):
                 self.send_param(i)
         elif t == "PARAM_SET":
             self.handle_param_set(m)
-        elif t == "SET_ATTITUDE_TARGET":
-            self.handle_setpoint(m)
-        elif t in ("COMMAND_LONG", "COMMAND_INT"):
-            self.sim.send(M.MAVLink_command_ack_message(m.command, M.MAV_RESULT_UNSUPPORTED, 0, 0,
-                                                        m.get_srcSystem(), m.get_srcComponent()),
-                          self.last_ns)
 
     # -- robustness: link guard, signing, impairment, vehicle watch ------------------------
     vehicle_lost = False
@@ -314,8 +329,9 @@ class ControllerNode(NodeBase):
                 "impair": self.sim.impair.stats() if self.sim.impair is not None else None}
 
     def heartbeat(self) -> None:
-        self.sim.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC,
-                                                  MODE, 0, M.MAV_STATE_ACTIVE, 3), self.last_ns)
+        self.sim.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                  M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  M.MAV_STATE_ACTIVE, 3), self.last_ns)
 
     def run(self) -> int:
         self.install_signals()
@@ -385,6 +401,18 @@ def register(sub) -> None:
     p.add_argument("--no-record-internals", dest="record_internals", action="store_false",
                    help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--px4", default=None, metavar="tcp:HOST:PORT",
+                   help="be a PX4-style autopilot instead: connect to a PX4-style simulator "
+                        "(quadftc vehicle --px4, jMAVSim, Gazebo) and answer each HIL_SENSOR "
+                        "(see quadftc_sitl/link/px4_autopilot.py)")
+    p.add_argument("--state", default="estimate", choices=("estimate", "truth"),
+                   help="--px4: what the law sees: the estimator's attitude (default) or "
+                        "HIL_STATE_QUATERNION ground truth")
+    p.add_argument("--alt-source", default="baro", choices=("baro", "gps"),
+                   help="--px4 --state estimate: altitude from the barometer or HIL_GPS")
+    p.add_argument("--rate-hz", type=float, default=None,
+                   help="--px4: the simulator's sensor rate = the law's rate (default: the "
+                        "vehicle file's [sensors] imu_rate_hz)")
     add_controller_link_args(p)
     p.set_defaults(func=main)
 
@@ -395,6 +423,9 @@ def main(args) -> int:
     except LawError as e:
         print(f"quadftc controller: {e}", file=sys.stderr)
         return 2
+    if args.px4:
+        from .px4_autopilot import main as px4_main
+        return px4_main(args)
     scenario = load_scenario(resolve_scenario(args.scenario))
     tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet)
