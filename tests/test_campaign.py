@@ -288,7 +288,7 @@ def test_report_export_and_wilson(tmp_path, tiny, tiny_db, capsys):
 
 def test_severities_survive_mavlink_float32(tiny):
     """A loss travels as float32 over MAVLink; the vehicle reads back the shortest decimal."""
-    from quadftc_sitl.link.vehicle_node import f32_decimal
+    from quadftc_sitl.core.wire import f32_decimal
     sev = [s for j in range(200) for s in sample_case(tiny, j).severity]
     assert len(set(sev)) > 100
     assert all(f32_decimal(float(np.float32(s))) == s for s in sev)

@@ -54,7 +54,7 @@ CAMPAIGN_DIR = Path(__file__).resolve().parents[2] / "campaigns"
 
 # Severities are drawn to 1e-4: MAVLink carries a fault's loss as float32
 # (MAV_CMD_INJECT_FAILURE param4), and the vehicle reads back the shortest decimal of that
-# float32 (link.vehicle_node.f32_decimal), so a 4-decimal loss arrives exactly and the flight
+# float32 (core.wire.f32_decimal), so a 4-decimal loss arrives exactly and the flight
 # over UDP equals the campaign's flight bit for bit. A full-precision double would not.
 SEVERITY_DECIMALS = 4
 
