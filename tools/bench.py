@@ -43,7 +43,11 @@ plain Python) beside 4 and 5 too.
     the MCAP (log_time = simulated, publish_time = wall), beside 1.0 (the wall clock itself);
     the share of steps flown on an older command (late) and the overruns the vehicle counted.
     (The test suite checks the schedule's guarantees, not this figure: it depends on load.)
-10. fault campaigns (``quadftc_sitl.campaign.bench``): flights per minute of the envelope
+10. Foxglove: the well-known channels (recorded by default) against the same flight without
+    them, and ``--live`` with one WebSocket client subscribed against no live server
+    (``foxglove_figures``: pairs of 10 s flights, alternated, best of each); beside each, the
+    recorder's CPU per step (the collector threads' ``thread_time``)
+11. fault campaigns (``quadftc_sitl.campaign.bench``): flights per minute of the envelope
     campaign's 100 s flights on the local process pool and on a Dask cluster of as many
     single-threaded workers on 127.0.0.1, the same flights (Dask >= 0.9 of local); the
     overhead of one chunk on each engine (an empty chunk's round trip) against a 3 s chunk;
@@ -413,8 +417,12 @@ def flight_child(spec: dict) -> dict:
     path = Path(spec["scenario"])
     sc = load_scenario(path)
     out = Path(spec["out"])
+    live, client = _live_client() if spec.get("live_client") else (None, None)
+    if "well_known" in spec:
+        Flight.well_known = spec["well_known"]
     f = Flight(path, sc, spec.get("law", LAW), "tuned", out, steps=spec.get("steps"), quiet=True,
-               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"])
+               progress=False, spin_us=spec.get("spin_us", 200.0), record=spec["record"],
+               **({"live": live} if live is not None else {}))
     mcap = f.fly()
     st = f.stats
     res = dict(f.result)
@@ -422,6 +430,14 @@ def flight_child(spec: dict) -> dict:
     res["mcap"] = str(mcap)
     res["resends"] = st["vehicle"].get("resends")
     res["errors"] = st.get("errors", [])
+    res["collector_cpu_s"] = st.get("collector_cpu_s", {})   # the recorder's CPU, per child
+    if live is not None:
+        res["live"] = live.stats()
+        live.close()
+        try:
+            res["live"]["client"] = json.loads(client.communicate(timeout=30)[0].splitlines()[-1])
+        except Exception as e:   # the figure is the flight's speed; the client's counts are a check
+            res["live"]["client"] = {"error": repr(e)}
     res["peak_rss_mib"] = {
         "vehicle": st["vehicle"].get("max_rss_kib", 0) / 1024,
         "controller": st["controller"].get("max_rss_kib", 0) / 1024,
@@ -449,15 +465,37 @@ def flight_child(spec: dict) -> dict:
     return res
 
 
+def _live_client():
+    """A LiveServer on a free port and one Foxglove WebSocket client in its own process
+    (``recording.wsclient``), connected before the flight; it subscribes to every channel as
+    it is advertised and reads until the server closes."""
+    from quadftc_sitl.recording.live import LiveServer
+    live = LiveServer("127.0.0.1:0", quiet=True)
+    client = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.recording.wsclient",
+                               live.url, "900"], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    line = client.stdout.readline()
+    if "CONNECTED" not in line:
+        raise RuntimeError(f"bench live client did not connect: {line!r}")
+    return live, client
+
+
 def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = None,
              spin_us: float = 200.0, codec: str = "fast", report: bool = False,
-             source: Path | None = None) -> dict:
+             source: Path | None = None, well_known: bool = True,
+             live_client: bool = False) -> dict:
     """One flight through ``flight_child`` in a fresh Python process (of the package in
-    ``source`` if given: the baseline; its child processes inherit PYTHONPATH)."""
-    tag = "today" if source is not None else "now"
+    ``source`` if given: the baseline; its child processes inherit PYTHONPATH).
+    ``well_known=False``: without Foxglove's 3D/Log channels; ``live_client``: with a live
+    server and one WebSocket client subscribed (figure 10)."""
+    tag = ("today" if source is not None else "now") + ("" if well_known else "-nowk") + \
+        ("-live" if live_client else "")
     spec = {"scenario": str(scenario),
             "out": str(workdir / f"{record}-{codec}-{spin_us:g}-{tag}"),
             "record": record, "steps": steps, "spin_us": spin_us, "report": report}
+    if not well_known:
+        spec["well_known"] = False
+    if live_client:
+        spec["live_client"] = True
     env = dict(os.environ, QUADFTC_SIM_CODEC=codec)
     if source is not None:
         env.update(PYTHONPATH=str(source), QUADFTC_BENCH_SOURCE=str(source))
@@ -614,8 +652,41 @@ def rows(res: dict) -> list[tuple]:
     return out
 
 
+def _recorder_us_per_step(x: dict) -> float:
+    """CPU of the run process's collector threads (the recorder) per step, µs: a figure that
+    the machine's load changes much less than steps/s."""
+    steps = x.get("steps_per_s", 0) * x.get("wall_s", 0)
+    return sum(x.get("collector_cpu_s", {}).values()) * 1e6 / steps if steps else 0.0
+
+
+def foxglove_rows(res: dict) -> list[tuple]:
+    """Figure 10: Foxglove's well-known channels and the live server, each against the same
+    flight without it, flown as a pair right after each other (``ab_wellknown``, ``ab_live``);
+    beside each, the recorder's CPU per step."""
+    out = []
+    rec = res.get("lockstep_recorded", {})
+    if rec.get("collector_cpu_s"):
+        out.append(("  recorder CPU per step (2)", f"{_recorder_us_per_step(rec):.1f} µs",
+                    "", "", "", None))
+    for key, label, base in (("ab_wellknown", "10 + well-known channels (/tf, scene, log)",
+                              "without"),
+                             ("ab_live", "10 + --live, one client subscribed", "no --live")):
+        if key not in res:
+            continue
+        a, b = res[key]["before"], res[key]["now"]
+        cost = 1 - b["steps_per_s"] / a["steps_per_s"]
+        out.append((label, f"{b['steps_per_s']:.0f} steps/s", f"{a['steps_per_s']:.0f} ({base})",
+                    f"cost {cost * 100:.1f} %", "<= 5 %", cost <= 0.05))
+        out.append(("    recorder CPU per step", f"{_recorder_us_per_step(b):.1f} µs",
+                    f"{_recorder_us_per_step(a):.1f} µs", "", "", None))
+    if "ab_live" in res:
+        b = res["ab_live"]["now"]
+        cl = b.get("live", {}).get("client", {}).get("counts", {})
+        out.append(("10   the client got", f"{sum(cl.values())} messages on {len(cl)} topics",
+                    "", "", "", None))
+    return out
 def campaign_figures(quick: bool, in_process_rtf: float) -> dict:
-    """10: the campaign runner's throughput, local pool vs Dask (see the module docstring)."""
+    """11: the campaign runner's throughput, local pool vs Dask (see the module docstring)."""
     from quadftc_sitl.campaign.bench import throughput
     workers = os.cpu_count() or 2
     if quick:
@@ -638,7 +709,7 @@ def table(res: dict) -> str:
             + ("  [--quick: figures not meaningful]" if res.get("quick") else ""))
     r = [("figure", "value", "baseline", "ratio", "target", "met?")] + [
         (a, b, c, d, e, "" if f is None else ("yes" if f else "NO")) for a, b, c, d, e, f in
-        rows(res)]
+        rows(res) + foxglove_rows(res)]
     w = [max(len(str(x[i])) for x in r) for i in range(6)]
     lines = [head, ""]
     for i, x in enumerate(r):
@@ -648,6 +719,25 @@ def table(res: dict) -> str:
     lines.append("")
     lines.append("stages (wall s): " + ", ".join(f"{k} {v:.1f}" for k, v in res["stages_s"]))
     return "\n".join(lines)
+
+
+def foxglove_figures(res: dict, stages: list, scenario: Path, work: Path, steps: int,
+                     pairs: int = 2) -> None:
+    """Figure 10: the well-known channels off / on, and no live server / live server with one
+    client, as pairs of same-length flights alternated ``pairs`` times (best of each side),
+    so a machine that slows down mid-run hits both."""
+    for key, off, on in (("wellknown", dict(well_known=False), dict()),
+                         ("live", dict(), dict(live_client=True))):
+        t0 = time.perf_counter()
+        print(f"[bench] A/B {key} ...", file=sys.stderr, flush=True)
+        best = {"before": None, "now": None}
+        for _ in range(pairs):
+            for side, kw in (("before", off), ("now", on)):
+                r = lockstep(scenario, work, "vehicle", steps, **kw)
+                if best[side] is None or r["steps_per_s"] > best[side]["steps_per_s"]:
+                    best[side] = r
+        res[f"ab_{key}"] = best
+        stages.append((f"ab_{key}", time.perf_counter() - t0))
 
 
 def main(argv=None) -> int:
@@ -713,7 +803,8 @@ def main(argv=None) -> int:
             res[f"ab_{key}"] = {"before": var, "now": ref}
             stages.append((f"ab_{key}", time.perf_counter() - t0))
         stage("realtime", realtime_pace, full, work, 1.0 if q else 10.0)
-        # 10 fault campaigns: local pool vs Dask (sized from (4): about 20 s of work each)
+        foxglove_figures(res, stages, full, work, ab, pairs=1 if q else 2)
+        # 11 fault campaigns: local pool vs Dask (sized from (4): about 20 s of work each)
         stage("campaign", campaign_figures, q, res["in_process"]["real_time_factor"])
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0

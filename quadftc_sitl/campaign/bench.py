@@ -176,30 +176,30 @@ def rows(res: dict, today_rtf: float | None = None) -> list[tuple]:
         est = 60.0 * res["workers"] * today_rtf / 100.0
         base = f"today's core ~{est:.0f}/min (4 today x {res['workers']} workers)"
         ratio = f"{lo['flights_per_min'] / est:.0f}x"
-    out.append(("10 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}", base, ratio,
+    out.append(("11 campaign, local pool", f"{lo['flights_per_min']:.1f} {unit}", base, ratio,
                 ">= 500/min" if full else "", lo["flights_per_min"] >= 500 if full else None))
     out.append(("  ... in whole flights' steps (no early stop)",
                 f"{lo['full_flights_per_min']:.1f} {unit}", "", "", "", None))
     if "dask" in res:
         da = res["dask"]
-        out.append(("10 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
+        out.append(("11 campaign, Dask", f"{da['flights_per_min']:.1f} {unit}",
                     f"{lo['flights_per_min']:.1f} (local)", f"{res['dask_over_local']:.2f}",
                     ">= 0.9", res["dask_over_local"] >= 0.9))
     for k in ("local", "dask"):
         if k in res:
             x = res[k]
-            out.append((f"10 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
+            out.append((f"11 chunk overhead, {k}", f"{1e3 * x['overhead_s']:.2f} ms/chunk",
                         f"{1e3 * x['flight_s_median']:.0f} ms/flight",
                         f"{100 * x['overhead_per_chunk']:.2f} % of a {DEFAULT_CHUNK_S:g} s chunk",
                         "< 1 %", x["overhead_per_chunk"] < 0.01))
             for pid, m in x["worker_rss_mib"].items():
                 if m["chunks"] >= 4:
                     r = m["last_chunk"] / m["chunk_3"]
-                    out.append((f"10 memory flat, {k} worker {pid}",
+                    out.append((f"11 memory flat, {k} worker {pid}",
                                 f"{m['last_chunk']:.1f} MiB (chunk {m['chunks']})",
                                 f"{m['chunk_3']:.1f} MiB (chunk 3)", f"{r:.3f}",
                                 "<= 1.10", r <= 1.10))
-    out.append(("10 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
+    out.append(("11 database", f"{lo['db_bytes_per_row']:.0f} B/row", "", "", "", None))
     return out
 
 

@@ -23,7 +23,7 @@ from .store import SCHEMA_VERSION, Store, code_version
 
 
 # about this much work per chunk: a Dask chunk's round trip is ~20 ms on a loaded 2-core machine
-# (tools/bench.py, figure 10), so 3 s keeps it under 1 %; a SIGKILL loses at most one or two
+# (tools/bench.py, figure 11), so 3 s keeps it under 1 %; a SIGKILL loses at most one or two
 # chunks per worker, and Ctrl-C waits for at most one chunk
 DEFAULT_CHUNK_S = 3.0
 
