@@ -64,7 +64,13 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
     assert res["ab_wellknown"]["before"]["steps_per_s"] > 0
     live = res["ab_live"]["now"]["live"]
     assert live["subscriptions"] >= 1 and live["client"]["counts"], live
-    # 11 the PX4 sensor frame and filter update, compiled, beside the plain-Python ones
+    # 11 campaigns: local pool and Dask, chunk overhead, memory per worker
+    camp = res["campaign"]
+    for k in ("local", "dask"):
+        assert camp[k]["flights"] > 0 and camp[k]["flights_per_min"] > 0, camp[k]
+        assert camp[k]["overhead_s"] > 0 and camp[k]["worker_rss_mib"]
+    assert camp["dask_over_local"] > 0
+    # 12 the PX4 sensor frame and filter update, compiled, beside the plain-Python ones
     assert res["sensors"]["compiled"] is True
     for k in ("frame", "filter"):
         assert 0 < res["sensors"][k]["median_us"] <= res["sensors"][k]["p99_us"]
@@ -78,5 +84,6 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
                   "6 report from the MCAP", "7 peak RSS vehicle", "7 memory flat: controller",
                   "9 real-time pace", "5 plant step, compiled", "8 process start, warm cache",
                   "NUMBA_DISABLE_JIT=1", "10 + well-known channels", "10 + --live, one client",
-                  "11 PX4 sensor frame", "met?"):
+                  "11 campaign, local pool", "11 campaign, Dask", "11 chunk overhead, dask",
+                  "12 PX4 sensor frame", "met?"):
         assert label in p.stdout, label

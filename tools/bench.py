@@ -47,7 +47,12 @@ plain Python) beside 4 and 5 too.
     them, and ``--live`` with one WebSocket client subscribed against no live server
     (``foxglove_figures``: pairs of 10 s flights, alternated, best of each); beside each, the
     recorder's CPU per step (the collector threads' ``thread_time``)
-11. the PX4 link's per-frame sensor path and the autopilot's filter update: one HIL_SENSOR frame
+11. fault campaigns (``quadftc_sitl.campaign.bench``): flights per minute of the envelope
+    campaign's 100 s flights on the local process pool and on a Dask cluster of as many
+    single-threaded workers on 127.0.0.1, the same flights (Dask >= 0.9 of local); the
+    overhead of one chunk on each engine (an empty chunk's round trip) against a 3 s chunk;
+    each worker's memory after its third and last chunk; database bytes per row
+12. the PX4 link's per-frame sensor path and the autopilot's filter update: one HIL_SENSOR frame
     (specific force + IMU/mag/baro, a HIL_GPS fix every 100th) and one complementary-filter
     update, through the shells the PX4 link and autopilot call, median and p99 µs; beside the
     plain-Python sensor model and filter of ``--sensors-baseline`` (default 2e4f7aa, the last
@@ -249,7 +254,7 @@ def compiled_steps(n: int, batch: int = 100) -> dict:
 
 
 def sensor_steps(n: int) -> dict:
-    """Figure 11: one PX4-link sensor frame and one filter update, through the Python shells
+    """Figure 12: one PX4-link sensor frame and one filter update, through the Python shells
     (this source: ``SensorFrames`` and ``estimator.Filter``; an older one: the plain-Python
     ``imu_sample`` / ``gps_fix`` / ``estimator.update`` it had)."""
     import numpy as np
@@ -704,8 +709,8 @@ def rows(res: dict) -> list[tuple]:
                         "<= 1.10", b / a <= 1.10))
     se, seb = res.get("sensors"), res.get("sensors_before")
     if se:
-        for key, label in (("frame", "11 PX4 sensor frame (+ GPS 1/100)"),
-                           ("filter", "11 complementary filter update")):
+        for key, label in (("frame", "12 PX4 sensor frame (+ GPS 1/100)"),
+                           ("filter", "12 complementary filter update")):
             now, old = se[key], (seb or {}).get(key)
             out.append((f"{label}, compiled", f"median {now['median_us']:.1f} µs, p99 "
                         f"{now['p99_us']:.1f} µs",
@@ -719,6 +724,7 @@ def rows(res: dict) -> list[tuple]:
                     f"{rt['pace']:.4f} ({rt['sim_s']:.1f} s in {rt['wall_s']:.2f} s wall; "
                     f"late {late:.1%}, overruns {rt['overruns']})", "1.0 (wall clock)",
                     f"{rt['pace']:.4f}", "within 5 %", abs(rt["pace"] - 1) < 0.05))
+    out += campaign_rows(res)
     return out
 
 
@@ -755,6 +761,22 @@ def foxglove_rows(res: dict) -> list[tuple]:
         out.append(("10   the client got", f"{sum(cl.values())} messages on {len(cl)} topics",
                     "", "", "", None))
     return out
+def campaign_figures(quick: bool, in_process_rtf: float) -> dict:
+    """11: the campaign runner's throughput, local pool vs Dask (see the module docstring)."""
+    from quadftc_sitl.campaign.bench import throughput
+    workers = os.cpu_count() or 2
+    if quick:
+        return throughput(2 * workers, workers, quick=True)
+    flight_s = 100.0 / max(in_process_rtf, 1e-3)          # wall seconds per 100 s flight
+    return throughput(max(3 * workers, round(20.0 * workers / flight_s)), workers)
+
+
+def campaign_rows(res: dict) -> list[tuple]:
+    from quadftc_sitl.campaign.bench import rows as _rows
+    if "campaign" not in res:
+        return []
+    ipt = (res.get("today") or {}).get("in_process")
+    return _rows(res["campaign"], ipt["real_time_factor"] if ipt else None)
 
 
 def table(res: dict) -> str:
@@ -802,7 +824,7 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline", default=BASELINE,
                     help=f"commit whose source is 'today' (default {BASELINE}; 'none' to skip)")
     ap.add_argument("--sensors-baseline", default=SENSORS_BASELINE,
-                    help="commit whose plain-Python sensor model and filter are figure 11's "
+                    help="commit whose plain-Python sensor model and filter are figure 12's "
                          f"baseline (default {SENSORS_BASELINE}; 'none' to skip)")
     ap.add_argument("--flight-child", metavar="SPEC", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -867,6 +889,8 @@ def main(argv=None) -> int:
             stages.append((f"ab_{key}", time.perf_counter() - t0))
         stage("realtime", realtime_pace, full, work, 1.0 if q else 10.0)
         foxglove_figures(res, stages, full, work, ab, pairs=1 if q else 2)
+        # 11 fault campaigns: local pool vs Dask (sized from (4): about 20 s of work each)
+        stage("campaign", campaign_figures, q, res["in_process"]["real_time_factor"])
         # memory: a 1-minute flight and a long one, recording on
         short_s = 1.0 if q else 60.0
         rtf = res["lockstep_recorded"]["real_time_factor"]

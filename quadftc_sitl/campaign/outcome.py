@@ -1,0 +1,178 @@
+"""One flight's outcome and figures, from its :class:`~quadftc_sitl.core.sim.FlightLog` alone.
+
+A flight is **lost** at the first step where any of these holds (the campaign file's
+``[criteria]``):
+
+* ``non-finite``: the attitude, the error or a motor command is NaN or infinite;
+* ``tilt``: |roll| or |pitch| exceeds ``tilt_rad`` (at any time, including the start);
+* ``attitude error``: |error| on some axis exceeds ``attitude_error_rad`` at a time that is
+  judged: from ``skip_s`` on (the reaching transient from the start is not judged), and not
+  within ``recovery_s`` after a fault change (a fault switching on, or off, or changing).
+
+Otherwise it **kept control**. Being lost is final: the row describes the flight up to and
+including the step of loss (``t_loss_s``) and no further, so a flight core that stops computing a
+flight at that step (early stop) gives exactly the same row as one that flies to the end; kept
+flights are never cut (:class:`EarlyStop` is that stop, for ``simulate(stop=...)``). Everything
+is vectorised numpy over the whole log.
+
+Figures per row, over the flight as judged (cut at the loss):
+windows ``pre`` (``skip_s`` to the first fault change) and ``post`` (first fault change to the
+end): RMSE and peak |error| per axis; effort after ``skip_s``: total variation of the motor
+commands per second (sum of the four), RMS deviation of the commands from their mean (mean of
+the four), fraction of samples with some motor at a limit.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..analysis.metrics import AXES
+from .spec import Criteria
+
+EPS = 1e-9
+
+
+def _first(mask: np.ndarray) -> int | None:
+    i = int(np.argmax(mask)) if len(mask) else 0
+    return i if len(mask) and mask[i] else None
+
+
+def in_recovery(t: np.ndarray, onsets, recovery_s: float) -> np.ndarray:
+    """True where ``t`` lies within ``recovery_s`` after the latest fault change."""
+    on = np.sort(np.asarray(list(onsets), dtype=float))
+    if not len(on) or recovery_s <= 0:
+        return np.zeros(len(t), dtype=bool)
+    k = np.searchsorted(on, t + EPS, side="right") - 1
+    ok = k >= 0
+    out = np.zeros(len(t), dtype=bool)
+    out[ok] = t[ok] < on[k[ok]] + recovery_s - EPS
+    return out
+
+
+# Arrays are handled transposed, one contiguous row per axis or motor ((3, n), (4, n)):
+# numpy's reductions across a few long rows are several times faster than along the short
+# axis of (n, 3), and this runs once per flight on 100,000 samples.
+
+def _finite_cols(*arrays) -> np.ndarray | None:
+    """Samples where some array has a non-finite value; None if every value is finite (the
+    common case, checked with one sum per array)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        if all(np.isfinite(a.sum()) for a in arrays):
+            return None
+    bad = np.zeros(arrays[0].shape[1], dtype=bool)
+    for a in arrays:
+        bad |= ~np.isfinite(a).all(0)
+    return bad
+
+
+def _judge(t, att, abs_e, u, crit: Criteria, onsets):
+    """``att`` (3, n), ``abs_e`` (3, n), ``u`` (4, n), transposed."""
+    cands = []
+    bad = _finite_cols(att, abs_e, u)
+    if bad is not None:
+        i = _first(bad)
+        cands.append((i, 0, "non-finite state"))
+    with np.errstate(invalid="ignore"):
+        tilt = np.maximum(np.abs(att[0]), np.abs(att[1]))
+        i = _first(tilt > crit.tilt_rad)
+        if i is not None:
+            ax = AXES[0 if abs(att[0, i]) >= abs(att[1, i]) else 1]
+            cands.append((i, 1, f"tilt: |{ax}| > {crit.tilt_rad:g} rad"))
+        judged = t >= crit.skip_s - EPS
+        judged &= ~in_recovery(t, onsets, crit.recovery_s)
+        i = _first(judged & (abs_e.max(0) > crit.attitude_error_rad))
+        if i is not None:
+            ax = AXES[int(np.argmax(abs_e[:, i]))]
+            cands.append((i, 2, f"attitude error: |e {ax}| > {crit.attitude_error_rad:g} rad"))
+    if not cands:
+        return "ok", None, None
+    i, _, why = min(cands)
+    return "lost", why, i
+
+
+def _arrays(log):
+    """t (n,), attitude (3, n), |error| (3, n), error (3, n), motors (4, n)."""
+    t = np.asarray(log.t, dtype=float)
+    att = np.ascontiguousarray(np.asarray(log.attitude, dtype=float).T)
+    e = np.ascontiguousarray(np.asarray(log.error, dtype=float).T)
+    u = np.ascontiguousarray(np.asarray(log.motors, dtype=float).T)
+    with np.errstate(invalid="ignore"):
+        return t, att, np.abs(e), e, u
+
+
+def judge(log, crit: Criteria, onsets) -> tuple[str, str | None, int | None]:
+    """("ok" | "lost", reason, index of the step of loss)."""
+    t, att, abs_e, _e, u = _arrays(log)
+    return _judge(t, att, abs_e, u, crit, onsets)
+
+
+class EarlyStop:
+    """``simulate(..., stop=EarlyStop(criteria, onsets))``: ends a flight at its step of loss.
+
+    Every rule is a test of one sample (its time, attitude, error and motor commands; the
+    recovery windows depend on the time and the fault changes only), so judging each piece of
+    the flight as it is flown finds exactly the step :func:`judge` finds on the whole log, and
+    the row computed from the stopped flight equals the row of the flight flown to the end."""
+
+    def __init__(self, crit: Criteria, onsets):
+        self.crit, self.onsets = crit, list(onsets)
+
+    def __call__(self, out, k0: int, k1: int) -> int | None:
+        t = np.asarray(out.t[k0:k1], dtype=float)
+        att = np.ascontiguousarray(out.attitude[k0:k1].T)
+        e = np.ascontiguousarray(out.error[k0:k1].T)
+        u = np.ascontiguousarray(out.motors[k0:k1].T)
+        with np.errstate(invalid="ignore"):
+            status, _, i = _judge(t, att, np.abs(e), u, self.crit, self.onsets)
+        return None if status == "ok" else k0 + i
+
+
+def _v(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _window(e2: np.ndarray, abs_e: np.ndarray, a: int, b: int, name: str) -> dict:
+    """RMSE and peak |error| per axis over samples a..b-1 (None if empty)."""
+    out = {}
+    if b > a:
+        rm = np.sqrt(e2[:, a:b].sum(1) / (b - a))
+        pk = abs_e[:, a:b].max(1)
+    for k, ax in enumerate(AXES):
+        out[f"rmse_{name}_{ax}_rad"] = _v(rm[k]) if b > a else None
+        out[f"peak_{name}_{ax}_rad"] = _v(pk[k]) if b > a else None
+    return out
+
+
+def outcome_row(log, crit: Criteria, onsets, u_limits, dt_s: float) -> dict:
+    """The outcome columns of a flight's database row (see the module docstring)."""
+    t, att, abs_e, e, u = _arrays(log)
+    with np.errstate(invalid="ignore", over="ignore"):
+        status, reason, i_loss = _judge(t, att, abs_e, u, crit, onsets)
+        n = len(t) if i_loss is None else i_loss + 1
+        t, e, u, abs_e = t[:n], e[:, :n], u[:, :n], abs_e[:, :n]
+        e2 = e * e
+        on = sorted(float(o) for o in onsets)
+        # t is increasing: windows are index ranges
+        i_skip = int(np.searchsorted(t, crit.skip_s - EPS, side="left"))
+        i_first = int(np.searchsorted(t, on[0] - EPS, side="left")) if on else n
+        row = dict(status=status, reason=reason,
+                   t_loss_s=None if i_loss is None else float(t[i_loss]),
+                   steps=n, flown_s=n * dt_s)
+        row.update(_window(e2, abs_e, i_skip, max(i_skip, i_first), "pre"))
+        row.update(_window(e2, abs_e, i_first, n, "post"))
+        row["peak_error_rad"] = _v(abs_e[:, i_skip:].max()) if n > i_skip else None
+        # effort after skip_s
+        us = u[:, i_skip:]
+        if us.shape[1] >= 2:
+            dur = float(t[-1] - t[i_skip])
+            row["tv_per_s"] = _v(np.abs(np.diff(us, axis=1)).sum() / dur)
+            row["rms_dev"] = _v(us.std(axis=1).mean())
+            lo, hi = u_limits
+            tol = 1e-6 * (hi - lo)
+            row["sat_frac"] = _v(((us <= lo + tol) | (us >= hi - tol)).any(0).mean())
+        else:
+            row["tv_per_s"] = row["rms_dev"] = row["sat_frac"] = None
+    row["error"] = None
+    return row
