@@ -46,7 +46,7 @@ def test_singularity_bounded(name, preset):
 def test_lyapunov_nonincreasing():
     """Single axis, f exactly W*ᵀV, known h = I/γ and |d| < η: with the law's own adaptive laws,
     V2 = s²/2 + W̃ᵀW̃/(2μ1) + h̃²/(2μ2 h) + η̃²/(2ϑ) does not increase along a finely stepped
-    trajectory (READING.md: V2' = H (s (d + δ) - η |s|) <= 0, here δ = 0)."""
+    trajectory (docs/derivations.md, "Signs of the laws": V2' = H (s (d + δ) - η |s|) <= 0, here δ = 0)."""
     inertia = 0.0035
     gam, d, eta_true = 0.8, 0.3, 1.0
     h_true = inertia / gam

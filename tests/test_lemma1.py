@@ -32,7 +32,7 @@ def test_closed_form_matches_quadrature(k1, k2, alpha, r, e0):
     t_cf = lemma1.reaching_time(e0, k1, k2, alpha, r)
     t_q = lemma1.reaching_time_quad(e0, k1, k2, alpha, r)
     assert t_cf == pytest.approx(t_q, rel=1e-8)
-    # and an independent plain quad of the integrand as READING.md writes it
+    # and an independent plain quad of the integrand as docs/derivations.md, "Lemma 1", writes it
     plain, _ = integrate.quad(lambda e: (e + k1 * e ** alpha) ** (-1 / r), 0, e0, limit=200)
     assert t_cf == pytest.approx(k2 ** (1 / r) * plain, rel=1e-5)
     assert lemma1.reaching_time(-e0, k1, k2, alpha, r) == t_cf      # odd surface
