@@ -42,6 +42,16 @@ def title(label: str) -> str:
     return f"{t} ({preset})" if preset else t
 
 
+def save_figure(fig, path) -> str:
+    """Lay out, write (PNG, 110 dpi) and close a figure: every figure of ``compare`` and of
+    ``campaign report`` ends this way. Returns the path written."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
 # --------------------------------------------------------------------------------- flying
 
 def _fly_one(scenario, label: str, preset: str, n: int):
@@ -222,11 +232,7 @@ def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
     axs[0].legend(loc="upper right", fontsize=8, ncol=3)
     axs[-1].set_xlabel("t (s)")
     fig.suptitle(f"{name}: attitude tracking (faults dotted)")
-    fig.tight_layout()
-    p = out / f"{pre}attitude.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(save_figure(fig, out / f"{pre}attitude.png"))
 
     lost = {L for L in labels if not np.all(np.abs(logs[L].error[logs[L].t > 5.0]) < LOST_RAD)}
     fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
@@ -252,11 +258,7 @@ def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
     axs[0].legend(handles, names, loc="upper right", fontsize=8, ncol=2)
     axs[-1].set_xlabel("t (s)")
     fig.suptitle(f"{name}: tracking errors (y-range: t > 5 s; faults dotted)")
-    fig.tight_layout()
-    p = out / f"{pre}errors.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(save_figure(fig, out / f"{pre}errors.png"))
 
     fig, axs = plt.subplots(len(labels), 1, figsize=(10, 2.4 * len(labels) + 1), sharex=True,
                             squeeze=False)
@@ -271,11 +273,7 @@ def figures(logs: dict, onsets, out_dir, name: str = "") -> list[str]:
     axs[0, 0].legend(loc="upper right", fontsize=8, ncol=4)
     axs[-1, 0].set_xlabel("t (s)")
     fig.suptitle(f"{name}: motor commands u_i (faults dotted)")
-    fig.tight_layout()
-    p = out / f"{pre}motors.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(save_figure(fig, out / f"{pre}motors.png"))
     return paths
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.compare import title
+from ..analysis.compare import save_figure, title
 from .store import NAMES, Store
 
 Z95 = 1.959963984540054
@@ -211,11 +211,7 @@ def figures(store: Store, s: dict, out_dir) -> list[str]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{name}: success rate against severity (bands: Wilson 95 %)")
-    fig.tight_layout()
-    p = out / f"{name}_success_vs_severity.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(save_figure(fig, out / f"{name}_success_vs_severity.png"))
 
     fig, axs = plt.subplots(1, len(laws), figsize=(3.6 * len(laws) + 1, 4), sharey=True,
                             squeeze=False)
@@ -237,11 +233,7 @@ def figures(store: Store, s: dict, out_dir) -> list[str]:
         ax.legend(fontsize=7, loc="lower left")
     axs[0, 0].set_ylabel("severity")
     fig.suptitle(f"{name}: loss-of-control boundary (severity against onset)")
-    fig.tight_layout()
-    p = out / f"{name}_boundary.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(save_figure(fig, out / f"{name}_boundary.png"))
 
     fig, ax = plt.subplots(figsize=(9, 5))
     for L in laws:
@@ -255,11 +247,7 @@ def figures(store: Store, s: dict, out_dir) -> list[str]:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title(f"{name}: error distribution per law (empirical CDF)")
-    fig.tight_layout()
-    p = out / f"{name}_errors.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(str(p))
+    paths.append(save_figure(fig, out / f"{name}_errors.png"))
     return paths
 
 
