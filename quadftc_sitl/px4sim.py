@@ -28,7 +28,7 @@ from .core import sensors as sn
 from .core.wire import Observation, euler_rates
 from .scenario import Scenario
 from .vehicle_file import sensor_model
-from .sim import FlightLog, _build_controller, _build_plant, ensure_compiled
+from .sim import FlightLog, assemble_controller, assemble_plant, ensure_compiled
 
 TAU_FILTER_S = 5.0   # the autopilot's complementary-filter time constant (px4_autopilot default)
 
@@ -49,8 +49,8 @@ def simulate_px4(scenario: Scenario, law: str, preset: str = "tuned", steps: int
     rate = model.rate_hz(dt) if rate_hz is None else float(rate_hz)
     every = max(1, int(round(1.0 / (rate * dt))))
     dt_law = every * dt
-    fc = _build_controller(dataclasses.replace(scenario, dt_s=dt_law), law, preset, **overrides)
-    plant = _build_plant(scenario)
+    fc = assemble_controller(dataclasses.replace(scenario, dt_s=dt_law), law, preset, **overrides)
+    plant = assemble_plant(scenario)
     frames = sn.SensorFrames(model, dt)
     rng = np.random.default_rng(model.seed)
     filt = est.Filter()

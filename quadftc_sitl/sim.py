@@ -35,10 +35,10 @@ def ensure_compiled() -> None:
     """Load (or, on a cold cache, compile, saying so on stderr) the flight core."""
     from .controllers import LAWS
     from .controllers import flight
-    from .core import plant, reference, wire
+    from .core import plant, reference_jit, wire
     sentinels = [plant.plant_step, plant.encode_plant_into, wire.decode_state_into,
                  wire.euler_rates_into,
-                 wire.encode_motors_into, wire.decode_motors_into, reference.reference_into,
+                 wire.encode_motors_into, wire.decode_motors_into, reference_jit.reference_into,
                  flight.flight_output]
     for cls in LAWS.values():
         sentinels += [cls.step, cls.internals_into, cls.fly]
@@ -52,7 +52,7 @@ def _warm_up(stage=lambda label: None) -> None:
     from .scenario import DEFAULT_SCENARIO, load_scenario
     sc = load_scenario(DEFAULT_SCENARIO)
     for name in LAWS:
-        fc, plant = _build_controller(sc, name, "tuned"), _build_plant(sc)
+        fc, plant = assemble_controller(sc, name, "tuned"), assemble_plant(sc)
         simulate(sc, name, steps=2)
         controls = controller_step(fc, vehicle_observation(plant))[1]
         vehicle_step(plant, controls)
@@ -60,8 +60,10 @@ def _warm_up(stage=lambda label: None) -> None:
         stage(name)
 
 
-def _build_controller(scenario: Scenario, law: str, preset: str = "tuned",
-                      **overrides) -> FlightController:
+def assemble_controller(scenario: Scenario, law: str, preset: str = "tuned",
+                        **overrides) -> FlightController:
+    """The controller :func:`build_controller` returns, its compiled steps not yet loaded
+    (they load on its first step): for loops that load them themselves (``px4sim``)."""
     v = scenario.vehicle
     model = AxisModel.of(v.inertia_kg_m2, v.drag[3:])
     lim = Mixer(v).torque_limit
@@ -69,7 +71,8 @@ def _build_controller(scenario: Scenario, law: str, preset: str = "tuned",
     return FlightController(attitude_law, v, scenario.reference)
 
 
-def _build_plant(scenario: Scenario) -> Plant:
+def assemble_plant(scenario: Scenario) -> Plant:
+    """The plant :func:`build_plant` returns, its compiled steps not yet loaded."""
     return Plant(scenario.plant_vehicle(), scenario.dt_s, scenario.disturbance,
                  scenario.initial_attitude_rad, scenario.reference.altitude_m)
 
@@ -79,10 +82,10 @@ def build_controller(scenario: Scenario, law: str, preset: str = "tuned",
     """The controller side: a law on the *nominal* model (the controller does not know faults
     or the inertia mismatch), the shared altitude hold and the mixer."""
     ensure_compiled()
-    fc = _build_controller(scenario, law, preset, **overrides)
+    fc = assemble_controller(scenario, law, preset, **overrides)
     # one step and a reset: numba loads the compiled steps now (~1 s), not on the first state
     # a link process answers (a real-time flight would count that pause as a lost link)
-    controller_step(fc, vehicle_observation(_build_plant(scenario)))
+    controller_step(fc, vehicle_observation(assemble_plant(scenario)))
     fc.reset()
     quaternion_to_euler(euler_to_quaternion(0.0, 0.0, 0.0))   # setpoints, attitude targets
     fc.reference.at(0.0)
@@ -91,8 +94,8 @@ def build_controller(scenario: Scenario, law: str, preset: str = "tuned",
 
 def build_plant(scenario: Scenario) -> Plant:
     ensure_compiled()
-    plant = _build_plant(scenario)
-    spare = _build_plant(scenario)   # load the compiled steps now, as above
+    plant = assemble_plant(scenario)
+    spare = assemble_plant(scenario)   # load the compiled steps now, as above
     vehicle_observation(spare)
     vehicle_step(spare, (0.0,) * 16)
     spare.faults.set(0, 0.0)
@@ -151,8 +154,8 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
     flight once it is lost. ``extra`` of the log holds the flight's counters (refused
     commands/states)."""
     ensure_compiled()
-    fc = _build_controller(scenario, law, preset, **overrides)
-    plant = _build_plant(scenario)
+    fc = assemble_controller(scenario, law, preset, **overrides)
+    plant = assemble_plant(scenario)
     n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
     lw = fc.law
     out = flight_arrays(n, len(lw.INTERNALS))

@@ -9,7 +9,7 @@ import tomllib
 from pathlib import Path
 
 from .config import ConfigError, Table, load_toml
-from .core.sensors import SensorModel
+from .core.sensor_model import SensorModel
 from .shipped import shipped_dir
 from .core.vehicle import Mixer, Motor, SingularMixerError, Vehicle
 

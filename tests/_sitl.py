@@ -180,3 +180,33 @@ def wait_read(ports, timeout=60.0, pump=lambda: time.sleep(0.02)) -> dict[int, i
             assert all(q == 0 for q, _ in st.values()), f"still unread after {timeout} s: {st}"
             return {p: d for p, (_, d) in st.items()}
         pump()
+
+
+# what a command loads: ``quadftc ARGV`` in a fresh interpreter, then the modules it imported
+_IMPORTS_PROBE = """
+import runpy, sys
+sys.argv = ["quadftc"] + sys.argv[1:]
+code = 0
+try:
+    runpy.run_module("quadftc_sitl.cli", run_name="__main__")
+except SystemExit as e:
+    code = e.code
+sys.stdout.flush()
+print("\\nIMPORTED", code, " ".join(sorted(sys.modules)), file=sys.stderr)
+"""
+# a flight log's command needs none of these: the compiler, the laws, the in-process flight
+COMPILED = ("numba", "quadftc_sitl.controllers", "quadftc_sitl.sim", "quadftc_sitl.core.jit")
+
+
+def quadftc_imports(*argv, timeout=120, **kw):
+    """``(CompletedProcess, exit code, [modules of COMPILED it imported])`` of ``quadftc
+    ARGV`` run in a fresh interpreter (its stderr without the probe's last line)."""
+    r = subprocess.run([sys.executable, "-c", _IMPORTS_PROBE, *map(str, argv)],
+                       capture_output=True, text=True, timeout=timeout, **kw)
+    err, _, last = r.stderr.rpartition("\nIMPORTED ")
+    assert last, r.stderr[-2000:]   # the probe's line: the command ended without killing it
+    code, *mods = last.split()
+    r.stderr = err
+    bad = [m for m in mods if m == COMPILED[0] or m.startswith(COMPILED[0] + ".")
+           or m.startswith(COMPILED[1:])]
+    return r, int(code) if code.lstrip("-").isdigit() else code, bad

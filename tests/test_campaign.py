@@ -287,6 +287,21 @@ def test_report_export_and_wilson(tmp_path, tiny, tiny_db, capsys):
     assert math.isnan(wilson(0, 0)[0])
 
 
+def test_campaign_report_and_export_load_no_compiler(tmp_path, tiny_db, capsys):
+    """``quadftc campaign report`` / ``export`` in a fresh interpreter: no numba, no law
+    loaded, and the same table as the report in this process."""
+    from _sitl import quadftc_imports
+    report(tiny_db, None, None)
+    table = capsys.readouterr().out
+    r, code, compiled = quadftc_imports("campaign", "report", tiny_db, "--no-figures")
+    assert code == 0 and compiled == [], (code, compiled, r.stderr[-500:])
+    assert r.stdout == table
+    r, code, compiled = quadftc_imports("campaign", "export", tiny_db, "--csv",
+                                        tmp_path / "t.csv")
+    assert code == 0 and compiled == [], (code, compiled, r.stderr[-500:])
+    assert (tmp_path / "t.csv").stat().st_size > 0
+
+
 def test_severities_survive_mavlink_float32(tiny):
     """A loss travels as float32 over MAVLink; the vehicle reads back the shortest decimal."""
     from quadftc_sitl.core.wire import f32_decimal

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from quadftc_sitl.core import wire
-from quadftc_sitl.core.faults import (Disturbance, FaultEvent, FaultSchedule, FaultState,
-                                      FaultValueError)
+from quadftc_sitl.core.faults import Disturbance, FaultEvent, FaultSchedule, FaultValueError
+from quadftc_sitl.core.faults_jit import FaultState
 from quadftc_sitl.core.plant import Plant
 from quadftc_sitl.core.vehicle import Mixer
 

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from _sitl import write_scenario
+from _sitl import quadftc_imports, write_scenario
 from quadftc_sitl import cli
 from quadftc_sitl.recording.logtools import LogError, check
 
@@ -27,9 +27,10 @@ def test_report_from_logs_equals_live_run(tmp_path, capsys):
                      "--gcs", "none", "--quiet"]) == 0
     live = json.loads((out / "robust" / "comparison.json").read_text())
     mcaps = [out / "robust" / "smc.mcap", out / "robust" / "nn_anftsmc.mcap"]
+    capsys.readouterr()   # the run's own table
     assert cli.main(["report", *map(str, mcaps), "--json", str(tmp_path / "r.json")]) == 0
     from_logs = json.loads((tmp_path / "r.json").read_text())
-    capsys.readouterr()
+    table = capsys.readouterr().out
     assert set(live["laws"]) == {"smc", "nn_anftsmc"}
     assert from_logs["laws"] == live["laws"]
     assert from_logs["onsets"] == live["onsets"] == [5.5]
@@ -37,6 +38,18 @@ def test_report_from_logs_equals_live_run(tmp_path, capsys):
     for law in ("smc", "nn_anftsmc"):
         post = live["laws"][law]["windows"][-1]["rmse"]
         assert all(v is not None and v > 0 for v in post), (law, post)
+    # the same report in a fresh interpreter loads no compiler and no law (and says the same)
+    r, code, compiled = quadftc_imports("report", *mcaps, "--json", tmp_path / "r.json")
+    assert code == 0, r.stderr
+    assert compiled == [], compiled
+    assert r.stdout == table
+    assert json.loads((tmp_path / "r.json").read_text()) == from_logs
+    # and the other flight-log commands that need none
+    for argv in (["log", "check", mcaps[0]], ["export", mcaps[0], "--csv", tmp_path / "csv",
+                                               "--tlog", tmp_path / "smc.tlog"]):
+        r, code, compiled = quadftc_imports(*argv)
+        assert code == 0 and compiled == [], (argv, code, compiled, r.stderr[-500:])
+    assert len(list((tmp_path / "csv").glob("*.csv"))) > 3
 
 
 def test_sigkilled_run_is_recovered(tmp_path):

@@ -151,3 +151,22 @@ def test_flight_log_reader_needs_no_compiler():
     assert "numba" not in mods and not [m for m in mods if m.startswith(
         ("quadftc_sitl.core", "quadftc_sitl.controllers", "quadftc_sitl.sim"))]
     assert "numpy" not in _modules_after("import quadftc_sitl.logrow")
+
+
+def test_scenario_and_report_need_no_compiler():
+    """A scenario (faults, reference, vehicle, its [sensors]) and the comparison report load
+    without numba or a law: the core's data modules hold no compiled code (``*_jit.py`` do)."""
+    mods = _modules_after("import quadftc_sitl.scenario, quadftc_sitl.analysis.compare, "
+                          "quadftc_sitl.campaign.report")
+    assert not [m for m in mods if m.split(".")[0] == "numba" or m.startswith(
+        ("quadftc_sitl.core.jit", "quadftc_sitl.controllers", "quadftc_sitl.sim"))], \
+        sorted(m for m in mods if "numba" in m or "jit" in m)[:5]
+
+
+def test_builtin_law_titles_are_the_registry_s():
+    """core/laws.py names the built-in laws in the registry's order, and their classes' titles
+    are read from it (a report gets them without loading the laws)."""
+    from quadftc_sitl.controllers import LAWS
+    from quadftc_sitl.core.laws import BUILTIN_TITLES
+    assert tuple(LAWS) == tuple(BUILTIN_TITLES)
+    assert {n: c.title for n, c in LAWS.items()} == BUILTIN_TITLES

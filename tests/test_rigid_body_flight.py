@@ -27,8 +27,8 @@ def test_compiled_loop_equals_the_link_steps(law):
     sc = _rigid(load_scenario(DEFAULT_SCENARIO))
     n = 1500
     log = sim.simulate(sc, law, steps=n)
-    fc = sim._build_controller(sc, law, "tuned")
-    plant = sim._build_plant(sc)
+    fc = sim.assemble_controller(sc, law, "tuned")
+    plant = sim.assemble_plant(sc)
     out = flight_arrays(n, len(fc.law.INTERNALS))
     assert sim._python_loop(sc, fc, plant, n, out, None) == n
     assert np.array_equal(log.attitude, out.attitude[:n])

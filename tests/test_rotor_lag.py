@@ -119,8 +119,8 @@ def test_lagged_flight_compiled_loop_equals_the_link_steps(law):
     lagged = replace(sc, vehicle=replace(sc.vehicle, rotor_time_constant_s=0.02))
     n = 800
     log = sim.simulate(lagged, law, steps=n)
-    fc = sim._build_controller(lagged, law, "tuned")
-    plant = sim._build_plant(lagged)
+    fc = sim.assemble_controller(lagged, law, "tuned")
+    plant = sim.assemble_plant(lagged)
     out = flight_arrays(n, len(fc.law.INTERNALS))
     assert sim._python_loop(lagged, fc, plant, n, out, None) == n
     assert np.array_equal(log.attitude, out.attitude[:n])

@@ -228,7 +228,7 @@ def compiled_steps(n: int, batch: int = 100) -> dict:
     sc = load_scenario(SCENARIO)
     fc0, plant = build_controller(sc, "smc"), build_plant(sc)
     obs, ref = np.empty((n, 9)), np.empty((n, 9))
-    from quadftc_sitl.core.reference import reference_into
+    from quadftc_sitl.core.reference_jit import reference_into
     for k in range(n):
         controls = controller_step(fc0, vehicle_observation(plant))[1]
         obs[k] = fc0.obs

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controllers import LAWS, law_title
+from ..core.laws import BUILTIN_TITLES
 from .outcome import Criteria, judge
 from .metrics import (AXES, DEFAULT_BAND_RAD, DEFAULT_SKIP_S, flight_metrics,
                       post_fault_rmse)
@@ -40,12 +40,15 @@ def _out(stream):
     return sys.stdout if stream is STDOUT else stream
 
 
-DEFAULT_LAWS = tuple(LAWS)   # the registry's built-in laws, in its order
+DEFAULT_LAWS = tuple(BUILTIN_TITLES)   # the registry's built-in laws, in its order
 
 
 def title(label: str) -> str:
     name, _, preset = label.partition("@")
-    t = law_title(name)   # the law class's title (registry, entry point or module:Class)
+    t = BUILTIN_TITLES.get(name)   # a built-in law's title needs no numba (quadftc report)
+    if t is None:   # the law class's title (entry point or module:Class)
+        from ..controllers import law_title
+        t = law_title(name)
     return f"{t} ({preset})" if preset else t
 
 

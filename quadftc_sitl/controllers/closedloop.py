@@ -19,10 +19,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..core.faults import set_loss
+from ..core.faults_jit import set_loss
 from ..core.jit import njit
 from ..core.plant import encode_plant_into, plant_step, time_usec_of
-from ..core.reference import reference_into
+from ..core.reference_jit import reference_into
 from ..core.wire import (F_PITCHSPEED, F_QW, F_QX, F_QY, F_QZ, F_ROLLSPEED, F_YAWSPEED, I_ALT,
                          I_VZ, N_CONTROLS, N_OBS, O_PHI, decode_motors_into,
                          decode_state_into, encode_motors_into, euler_rates_into)

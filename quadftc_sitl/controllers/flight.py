@@ -22,8 +22,9 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.jit import entry, njit
-from ..core.reference import reference_into
-from ..core.vehicle import Mixer, Vehicle, mix_into, saturate_into
+from ..core.reference_jit import reference_into
+from ..core.vehicle import Mixer, Vehicle
+from ..core.vehicle_jit import mix_into, saturate_into
 from ..core.wire import N_OBS, O_PHI, O_PSI, O_THETA, O_VZ, O_Z, Observation
 from .base import AttitudeLaw, wrap_pi
 

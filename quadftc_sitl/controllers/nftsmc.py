@@ -24,6 +24,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.jit import njit
+from ..core.laws import BUILTIN_TITLES
 from ..core.wire import O_DPHI, O_PHI
 from .base import AttitudeLaw, Gain, clip_torques, model_f, sig, switch, wrap_pi
 from .closedloop import closed_loop
@@ -202,7 +203,7 @@ class ANFTSMC(_NFTSMBase):
         u = -(1/g)(M/H + f - Xd'' + c1 z1' + η̂ sign(s)),   η̂' = ϑ H |s|   (Eqs. 18, 21)
     """
     name = "anftsmc"
-    title = "ANFTSMC"
+    title = BUILTIN_TITLES[name]
     param_prefix = "ANF"
     GAINS = dict(_SURFACE_GAINS)
     INTERNALS = ("s", "eta_hat")
@@ -230,7 +231,7 @@ class NNANFTSMC(_NFTSMBase):
     c_j = 0.5, σ = 7.5).
     """
     name = "nn_anftsmc"
-    title = "NN-ANFTSMC"
+    title = BUILTIN_TITLES[name]
     param_prefix = "NN"
     GAINS = dict(_SURFACE_GAINS)
     GAINS.update({

@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..core.jit import njit
+from ..core.laws import BUILTIN_TITLES
 from ..core.wire import O_DPHI, O_PHI
 from .base import AttitudeLaw, Gain, clip_torques, model_f, switch, wrap_pi
 from .closedloop import closed_loop
@@ -99,7 +100,7 @@ def asmc_fly(law, ctl, plant, events, k0, k1, out):
 
 class SMC(AttitudeLaw):
     name = "smc"
-    title = "SMC"
+    title = BUILTIN_TITLES[name]
     param_prefix = "SMC"
     GAINS = {
         "lambda": Gain(5.0, 0.0, 1e3, "λ, surface slope s = e' + λ e (1/s)"),
@@ -125,7 +126,7 @@ class SMC(AttitudeLaw):
 
 class ASMC(SMC):
     name = "asmc"
-    title = "ASMC"
+    title = BUILTIN_TITLES[name]
     param_prefix = "ASMC"
     GAINS = {
         "lambda": SMC.GAINS["lambda"],

@@ -3,7 +3,9 @@
 Per-motor loss of effectiveness ``loss_i`` in [0, 1] (0 healthy, 1 motor off): the rotor produces
 ``(1 - loss_i) u_i`` of what it is commanded (docs/derivations.md, "Plant and frames").
 Disturbances are the angular accelerations d_k of Eq. 10 (Eq. 8's ζ4..ζ6), constant or
-sinusoidal. The per-step parts (:func:`apply_loss_into`, :func:`zeta_into`) are compiled.
+sinusoidal. This module is the data (it loads without numba: ``quadftc report`` rebuilds a
+scenario from it); the per-step parts (``apply_loss_into``, ``set_loss``, ``zeta_into``) and
+the plant's :class:`FaultState` are compiled, in ``faults_jit.py``.
 """
 from __future__ import annotations
 
@@ -12,8 +14,6 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-
-from .jit import njit
 
 
 class FaultValueError(ValueError):
@@ -78,48 +78,6 @@ def parse_inject_failure(unit: float, failure_type: float, instance: float, loss
     return FaultRequest(int(instance), value, FAILURE_TYPE_NAMES[ftype])
 
 
-@njit
-def apply_loss_into(u, loss, out):
-    """What the rotors really make of the (already saturated) commands: (1 - loss_i) u_i."""
-    for i in range(u.shape[0]):
-        out[i] = u[i] * (1.0 - loss[i])
-
-
-@njit
-def set_loss(loss, motor, value):
-    """Motor ``motor`` (1-based; 0 = every motor) to ``value`` (checked by the caller)."""
-    if motor == 0:
-        for i in range(loss.shape[0]):
-            loss[i] = value
-    else:
-        loss[motor - 1] = value
-
-
-class FaultState:
-    """The current loss of effectiveness of each motor (``loss``: a float64 array the plant's
-    compiled step reads)."""
-
-    def __init__(self, n: int = N_MOTORS):
-        self.loss = np.zeros(n)
-
-    def set(self, motor: int, loss: float) -> None:
-        """Set motor ``motor`` (1-based; 0 = every motor) to ``loss``; 0 clears it."""
-        check_fault(motor, loss)
-        set_loss(self.loss, motor, float(loss))
-
-    def clear(self, motor: int = 0) -> None:
-        self.set(motor, 0.0)
-
-    def apply(self, u) -> list[float]:
-        """What the rotors really make of the (already saturated) commands ``u``."""
-        out = np.empty(len(self.loss))
-        apply_loss_into(np.asarray(u, dtype=np.float64), self.loss, out)
-        return out.tolist()
-
-    def snapshot(self) -> tuple[float, ...]:
-        return tuple(self.loss.tolist())
-
-
 @dataclass(frozen=True)
 class FaultEvent:
     """At simulated time ``t_s``, set ``motor`` (1..4, 0 = all) to ``loss``."""
@@ -143,11 +101,12 @@ class FaultSchedule:
 
     def losses_at(self, t_s: float, n: int = N_MOTORS) -> tuple[float, ...]:
         """The per-motor loss in force at ``t_s`` (for checks and plots)."""
-        st = FaultState(n)
-        for e in self.events:
+        loss = [0.0] * n
+        for e in self.events:   # (no FaultState here: this module loads without numba)
             if e.t_s <= t_s + 1e-12:
-                st.set(e.motor, e.loss)
-        return st.snapshot()
+                for i in range(n) if e.motor == 0 else (e.motor - 1,):
+                    loss[i] = float(e.loss)
+        return tuple(loss)
 
     def onsets(self) -> list[float]:
         """Times at which some motor's loss changes (fault on or off): the comparison's marks."""
@@ -169,15 +128,6 @@ class DisturbanceConst(NamedTuple):
     phase_rad: tuple[float, float, float]
 
 
-@njit
-def zeta_into(d, t_s, out):
-    """ζ1..ζ6 of Eq. 8 at ``t_s``: translational terms zero, ζ4..ζ6 = d_k(t) of Eq. 10."""
-    w = 2 * math.pi * d.frequency_hz * t_s
-    out[0] = out[1] = out[2] = 0.0
-    for k in range(3):
-        out[3 + k] = d.offset_rad_s2[k] + d.amplitude_rad_s2[k] * math.sin(w + d.phase_rad[k])
-
-
 @dataclass(frozen=True)
 class Disturbance:
     """d_k(t) = offset_k + amplitude_k sin(2π f t + phase_k), in rad/s² on roll, pitch, yaw."""
@@ -193,6 +143,7 @@ class Disturbance:
 
     def zeta(self, t_s: float) -> tuple[float, ...]:
         """ζ1..ζ6 of Eq. 8 (translational terms zero)."""
+        from .faults_jit import zeta_into
         out = np.empty(6)
         zeta_into(self.const(), float(t_s), out)
         return tuple(out.tolist())

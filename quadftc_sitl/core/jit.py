@@ -27,12 +27,12 @@ import time
 from numba import njit as _numba_njit
 from numba.core import config as _numba_config
 
-from .jitcache import _cache_dir, source_hash  # noqa: F401  (numba-free: run's driver asks it)
+from .jitcache import cache_dir, source_hash  # noqa: F401  (numba-free: run's driver asks it)
 
 JIT_DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
 
 
-CACHE_DIR = _cache_dir()
+CACHE_DIR = cache_dir()
 # read by numba when each dispatcher below is created (every core module imports this first)
 _numba_config.CACHE_DIR = CACHE_DIR
 

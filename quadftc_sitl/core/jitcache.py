@@ -22,7 +22,7 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
-def _cache_dir() -> str:
+def cache_dir() -> str:
     name = f"numba-{source_hash()}"
     user = os.environ.get("NUMBA_CACHE_DIR")
     if user:
@@ -39,5 +39,5 @@ def _cache_dir() -> str:
 
 def cache_is_warm() -> bool:
     """True if this source's cache directory holds compiled code (numba's ``*.nbi`` indexes)."""
-    d = Path(_cache_dir())
+    d = Path(cache_dir())
     return d.is_dir() and any(d.glob("*.nbi"))

@@ -18,11 +18,13 @@ from typing import NamedTuple
 import numpy as np
 
 from .dynamics import N_STATE, PlantParams, rk4_into
-from .faults import Disturbance, DisturbanceConst, FaultState, apply_loss_into, zeta_into
+from .faults import Disturbance, DisturbanceConst
+from .faults_jit import FaultState, apply_loss_into, zeta_into
 from .jit import entry, njit
 from .rigid_body import (N_RB, OMEGA, QW, QX, QY, QZ, RigidConst, paper_view_into,
                          rigid_rk4_into, rigid_state_into)
-from .vehicle import Mixer, Vehicle, mix_into, saturate_into
+from .vehicle import Mixer, Vehicle
+from .vehicle_jit import mix_into, saturate_into
 from .wire import encode_state_into, encode_state_q_into, euler_to_quaternion, hil_state_of
 
 # PlantConst.model

@@ -2,36 +2,18 @@
 
 Each axis is a sum of sines, ``offset + Σ A sin(2π f t + phase)``, so the derivatives are exact.
 For the compiled steps a reference is two arrays (:meth:`arrays`): the three offsets, and one row
-(axis, amplitude, frequency, phase) per sine; :func:`reference_into` evaluates them.
+(axis, amplitude, frequency, phase) per sine; ``reference_jit.reference_into`` (compiled)
+evaluates them. This module loads without numba (``quadftc report`` rebuilds a scenario).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .jit import njit
-
-
-@njit
-def reference_into(offsets, sines, t, out):
-    """out = (Xd, Xd', Xd'') at ``t``: out[k], out[3 + k], out[6 + k] for axis k."""
-    for k in range(3):
-        out[k] = offsets[k]
-        out[3 + k] = 0.0
-        out[6 + k] = 0.0
-    for i in range(sines.shape[0]):
-        k = int(sines[i, 0])
-        amp, w = sines[i, 1], 2 * math.pi * sines[i, 2]
-        a = w * t + sines[i, 3]
-        sa, ca = math.sin(a), math.cos(a)
-        out[k] += amp * sa
-        out[3 + k] += amp * w * ca
-        out[6 + k] -= amp * w * w * sa
-
 
 def _at(ref, t: float):
+    from .reference_jit import reference_into
     out = np.empty(9)
     offsets, sines = ref.arrays()
     reference_into(offsets, sines, float(t), out)

@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .jit import entry, njit
+from .sensor_model import SensorModel
 from .wire import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST, _DEG_PER_M_NORTH,
                    euler_to_quaternion_)
 
@@ -33,38 +34,6 @@ ALL_BITS = ACCEL_BITS | GYRO_BITS | MAG_BITS | BARO_BITS
 # ISA troposphere
 P0_HPA, T0_K, LAPSE_K_M = 1013.25, 288.15, 0.0065
 BARO_EXP = 5.25588   # g M / (R L)
-
-
-class SensorModel(NamedTuple):
-    """The ``[sensors]`` table of a vehicle file (all optional; defaults: zero noise, a frame
-    every plant step). ``imu_rate_hz`` 0 = every plant step (1 kHz for the scenarios here: the
-    rate the laws' gains were chosen for; PX4 itself runs its IMU at 250 Hz)."""
-    imu_rate_hz: float = 0.0
-    gps_rate_hz: float = 10.0
-    accel_noise_density: float = 0.0     # m/s²/√Hz
-    accel_bias_m_s2: tuple = (0.0, 0.0, 0.0)
-    gyro_noise_density: float = 0.0      # rad/s/√Hz
-    gyro_bias_rad_s: tuple = (0.0, 0.0, 0.0)
-    mag_noise_gauss: float = 0.0         # per sample
-    mag_field_ned_gauss: tuple = (0.21, 0.0, 0.43)   # no declination (an assumption)
-    baro_noise_hpa: float = 0.0          # per sample
-    gps_pos_noise_m: float = 0.0         # per fix, horizontal and vertical
-    gps_vel_noise_m_s: float = 0.0
-    seed: int = 0
-
-    def rate_hz(self, dt: float) -> float:
-        """The frame rate for a plant step ``dt``."""
-        return self.imu_rate_hz if self.imu_rate_hz > 0 else 1.0 / dt
-
-    def accel_sigma(self, dt: float) -> float:
-        return self.accel_noise_density * math.sqrt(self.rate_hz(dt))
-
-    def gyro_sigma(self, dt: float) -> float:
-        return self.gyro_noise_density * math.sqrt(self.rate_hz(dt))
-
-    @classmethod
-    def zero_noise(cls, **rates) -> "SensorModel":
-        return cls(**rates)
 
 
 # draws a frame needs: accel 3, gyro 3, mag 3, baro 1; a fix: position 3, velocity 3

@@ -6,15 +6,14 @@ pitch torque ``-x_i K_th u_i`` (r × F); a rotor spinning clockwise seen from ab
 body counter-clockwise, so its yaw torque is ``+K_d u_i`` (and ``-K_d u_i`` for counter-clockwise).
 The 4×4 mixer ``[U_T, U_φ, U_θ, U_ψ] = A u`` (Eq. 7) and its inverse both come from that one
 description, never typed in twice. Reading a vehicle file is not the core's business: see
-``quadftc_sitl/vehicle_file.py``.
+``quadftc_sitl/vehicle_file.py``. This module loads without numba (``quadftc report``
+rebuilds a scenario); the compiled mixing steps are in ``vehicle_jit.py``.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
 import numpy as np
-
-from .jit import njit
 
 
 class SingularMixerError(ValueError):
@@ -92,24 +91,6 @@ class Vehicle:
                        inertia_products_kg_m2=(p1 * scale, p2 * scale, p3 * scale))
 
 
-@njit
-def mix_into(a, v, out):
-    """out = a v for a 4×4 matrix: Eq. 7 forward (a = A, v = u) or inverse (a = A⁻¹, v = wrench)."""
-    for i in range(4):
-        acc = a[i, 0] * v[0]
-        for j in range(1, 4):
-            acc += a[i, j] * v[j]
-        out[i] = acc
-
-
-@njit
-def saturate_into(u, lo, hi, out):
-    """Each motor command clamped to the motor range [lo, hi]."""
-    for i in range(u.shape[0]):
-        v = u[i]
-        out[i] = lo if v < lo else hi if v > hi else v
-
-
 class Mixer:
     """Eq. 7 and its inverse (``A``, ``A_inv`` as float64 arrays for the compiled steps)."""
 
@@ -129,6 +110,7 @@ class Mixer:
         self.torque_limit = tuple(float(np.abs(self.A[k]).sum()) * span / 2 for k in (1, 2, 3))
 
     def _mix(self, a, v) -> tuple[float, float, float, float]:
+        from .vehicle_jit import mix_into
         out = np.empty(4)
         mix_into(a, np.asarray(v, dtype=np.float64), out)
         return tuple(out.tolist())
@@ -142,6 +124,7 @@ class Mixer:
         return self._mix(self.A_inv, wrench)
 
     def saturate(self, u) -> tuple[float, ...]:
+        from .vehicle_jit import saturate_into
         out = np.empty(len(u))
         saturate_into(np.asarray(u, dtype=np.float64), self.u_min, self.u_max, out)
         return tuple(out.tolist())

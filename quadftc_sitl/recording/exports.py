@@ -249,13 +249,14 @@ _SIM_STREAM = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LO
                "SERVO_OUTPUT_RAW")
 
 
-def _sim_stream_intervals() -> dict[str, float]:
+def sim_stream_intervals() -> dict[str, float]:
+    """Message name -> interval (s) of the regenerated stream (asked when a replay starts: the
+    vehicle's telemetry module loads the flight core, which export and check do not need)."""
     from pymavlink.dialects.v20 import common as M
     from ..link.telemetry import DEFAULT_INTERVALS
     return {name: DEFAULT_INTERVALS[getattr(M, f"MAVLINK_MSG_ID_{name}")] for name in _SIM_STREAM}
 
 
-SIM_STREAM_INTERVALS_S = _sim_stream_intervals()
 _STATE = "/sim/tx/HIL_STATE_QUATERNION"
 _CONTROLS = "/sim/rx/HIL_ACTUATOR_CONTROLS"
 _FAULTS = "/vehicle/faults"
@@ -288,14 +289,15 @@ class _SimStream:
         self.state: dict | None = None
         self.controls: list | None = None
         self.loss = [0.0] * 4
-        self.next = {k: 0 for k in SIM_STREAM_INTERVALS_S}
+        self.intervals = sim_stream_intervals()
+        self.next = {k: 0 for k in self.intervals}
 
     def due(self, ns: int) -> list:
         """The messages due at simulated ``ns`` (each at its interval of simulated time)."""
         out = []
         if self.state is None:
             return out
-        for name, iv in SIM_STREAM_INTERVALS_S.items():
+        for name, iv in self.intervals.items():
             if ns >= self.next[name] or ns + iv * 1e9 < self.next[name]:
                 step = int(iv * 1e9)
                 self.next[name] = ns - ns % step + step
@@ -359,7 +361,7 @@ def replay_sim(
     source_component: int = 1,
 ) -> int:
     """Replay a flight paced by *simulated* time (log_time / ``speed``), regenerating the
-    ground-station stream (:data:`SIM_STREAM_INTERVALS_S`: HEARTBEAT, SYS_STATUS, ATTITUDE,
+    ground-station stream (:func:`sim_stream_intervals`: HEARTBEAT, SYS_STATUS, ATTITUDE,
     ATTITUDE_QUATERNION, LOCAL_POSITION_NED, SERVO_OUTPUT_RAW) from the recorded 1 kHz state
     (``/sim/tx/HIL_STATE_QUATERNION``, ``/sim/rx/HIL_ACTUATOR_CONTROLS``) and sending each
     recorded STATUSTEXT at its simulated time, as the vehicle (system 1, component 1).
