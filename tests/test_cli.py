@@ -6,6 +6,7 @@ quadftc_sitl.cli`` in a subprocess.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import subprocess
@@ -202,3 +203,42 @@ def test_docs_cli_tables_match_the_parsers():
         for a in par._actions:
             if any(o.endswith("-timeout-s") for o in a.option_strings):
                 assert a.metavar == "S", (path, a.option_strings)
+
+
+def test_readme_flag_table_matches_the_parsers():
+    """The README's table of shared flags: each flag with its value's name is what every parser
+    that shows it takes (``--out DIR`` is a DIR everywhere, ``--quiet`` takes no value), and it
+    names every shared flag of docs/cli.md's flag table (which the test above holds to the
+    parsers), so neither can drift."""
+    readme = _tables((ROOT / "README.md").read_text(encoding="utf-8"))
+    table = next(t for t in readme if t[0] == ["what", "flag"])
+    tokens = [tok for _what, cell in table[1:] for tok in re.findall(r"`([^`]+)`", cell)
+              if tok.startswith("-") or tok.isupper()]   # not `all`, not a command's name
+    said = {}
+    for tok in tokens:
+        for part in tok.split("/"):   # -o/--output FILE
+            flag, _, value = part.partition(" ")
+            said[flag] = value or (said.get(flag) if flag != part else None)
+    said["-o"] = said["--output"]
+    actions: dict[str, list] = {}
+    for path, par in cli.command_parsers():
+        for a in par._actions:
+            if a.help == argparse.SUPPRESS or isinstance(a, (argparse._HelpAction,
+                                                              argparse._SubParsersAction)):
+                continue
+            for name in a.option_strings or [a.metavar]:
+                actions.setdefault(name, []).append((" ".join(path), a))
+    for flag, value in said.items():
+        assert flag in actions, f"README flag table: {flag} is no command's"
+        for cmd, a in actions[flag]:
+            if not a.option_strings:   # a positional: its name is the flag
+                continue
+            if value is None:
+                assert a.nargs == 0, f"README says {flag} takes no value; {cmd}'s does"
+            else:   # LAW[,LAW]: a command taking exactly one says LAW
+                assert a.metavar == value or value.startswith(f"{a.metavar}["), \
+                    f"README says {flag} {value}; {cmd} says {a.metavar}"
+    docs = _tables((ROOT / "docs" / "cli.md").read_text(encoding="utf-8"))
+    matrix = next(t for t in docs if t[0][0] == "command" and len(t[0]) > 3)
+    shared = {c.strip("`") for c in matrix[0][1:]}
+    assert shared <= set(said), f"README flag table misses {sorted(shared - set(said))}"

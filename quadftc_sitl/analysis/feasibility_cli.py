@@ -96,7 +96,9 @@ def register(sub) -> None:
                    help="vehicle files (default: every vehicles/*.toml)")
     p.add_argument("--loss", type=float, default=1.0,
                    help="loss of effectiveness of the motor, 0..1 (1: the motor is gone)")
-    p.add_argument("--scenario", default=None,
+    # the airframes are this command's subject (positional, several), so the scenario, which
+    # only sets the tilt the bound is judged at, is the one --scenario option (docs/cli.md)
+    p.add_argument("--scenario", default=None, metavar="SCENARIO",
                    help="scenario file or name: the full-attitude bound at its reference's "
                         "largest tilt")
     p.add_argument("--gyro-dps", type=float, default=2000.0, help="gyro full scale, deg/s")
@@ -106,7 +108,8 @@ def register(sub) -> None:
     p.add_argument("--max-tilt-deg", type=float, default=math.degrees(Limits().max_tilt_rad),
                    help="largest angle between spin axis and thrust axis")
     p.add_argument("--no-table", action="store_true", help="verdicts only")
-    p.add_argument("--json", dest="json_path", default=None, help="write the verdicts as JSON")
+    from ..cliargs import add_json
+    add_json(p)
     p.set_defaults(func=main)
 
 
@@ -131,6 +134,6 @@ def main(args) -> int:
                     control_rate_hz=args.control_hz, max_tilt_rad=math.radians(args.max_tilt_deg),
                     min_headroom=args.min_headroom)
     found = report(vehicles, args.loss, cos_tilt, limits, not args.no_table)
-    if args.json_path:
-        Path(args.json_path).write_text(json.dumps(found, indent=1))
+    if args.json:
+        Path(args.json).write_text(json.dumps(found, indent=1))
     return 0

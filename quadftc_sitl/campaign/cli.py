@@ -32,7 +32,7 @@ def _run_parser(p: argparse.ArgumentParser) -> None:
                         "the local pool")
     add_timeout(p, "--scheduler-timeout-s", 10.0, "how long to wait for the scheduler",
                 old_s="--scheduler-timeout")
-    p.add_argument("--out", default=DEFAULT_OUT,
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
                    help=f"directory of the database DIR/<campaign>.db (default {DEFAULT_OUT})")
     p.add_argument("--db", default=None, help="the database file itself (overrides --out)")
     p.add_argument("--resume", action="store_true",
