@@ -10,7 +10,7 @@ RMSE printed is that of these samples against the scenario's reference, over eve
 the first fault onset to the end (all post-fault windows together), in mrad, roll / pitch / yaw.
 Not a recorded flight: for the exact per-step figures of the UDP link use ``quadftc run``.
 
-Usage: python tools/px4_compare.py [SCENARIO] [--laws smc,...] [--state estimate|truth]
+Usage: python tools/px4_compare.py [SCENARIO] [--law smc,...] [--state estimate|truth]
 """
 from __future__ import annotations
 
@@ -29,6 +29,8 @@ sys.path.insert(0, str(REPO))
 
 from pymavlink import mavutil  # noqa: E402
 
+from quadftc_sitl.cliargs import add_laws, laws_of  # noqa: E402
+from quadftc_sitl.core.laws import BUILTIN_TITLES  # noqa: E402
 from quadftc_sitl.link.driver import GroundScript  # noqa: E402
 from quadftc_sitl.app.run import pause_points  # noqa: E402
 from quadftc_sitl.scenario import load_scenario, resolve_scenario  # noqa: E402
@@ -103,11 +105,11 @@ def fly(scenario_path: str, law: str, state: str) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenario", nargs="?", default="scenario2")
-    ap.add_argument("--laws", default="nn_anftsmc,anftsmc,asmc,smc")
+    add_laws(ap)   # --law A[,B] as quadftc's (the old --laws still parses, hidden)
     ap.add_argument("--state", default="estimate", choices=("estimate", "truth"))
     a = ap.parse_args()
     path = str(resolve_scenario(a.scenario))
-    for law in a.laws.split(","):
+    for law in laws_of(a, BUILTIN_TITLES):
         r = fly(path, law, a.state)
         rm, mx = r["rmse_mrad"], r["max_mrad"]
         lost = max(mx) > 500

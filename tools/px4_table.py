@@ -5,7 +5,7 @@ per-step RMSE from the FlightLog rebuilt from each MCAP (``analysis.metrics``: p
 windows together, or after the 1 s skip for a scenario without faults), mrad roll/pitch/yaw.
 
     python tools/px4_table.py [--scenarios scenario2,...] [--airframes nguyen2020,...]
-                              [--states truth,estimate] [--laws nn_anftsmc,smc] [--out DIR]
+                              [--states truth,estimate] [--law nn_anftsmc,smc] [--out DIR]
 
 Each cell is appended to DIR/px4_table.jsonl as it is flown (an interrupted run keeps what it
 flew); the table is printed from that file at the end (``--table`` prints it without flying).
@@ -27,6 +27,8 @@ from quadftc_sitl.analysis.compare import control_outcome  # noqa: E402
 from quadftc_sitl.analysis.metrics import flight_metrics, post_fault_rmse  # noqa: E402
 from quadftc_sitl.analysis.outcome import Criteria  # noqa: E402
 from quadftc_sitl.app.run import run_flights  # noqa: E402
+from quadftc_sitl.cliargs import add_laws, laws_of  # noqa: E402
+from quadftc_sitl.core.laws import BUILTIN_TITLES  # noqa: E402
 from quadftc_sitl.scenario import resolve_scenario  # noqa: E402
 
 # each airframe flies its own preset (controllers/presets.toml; docs/gains.md)
@@ -68,7 +70,8 @@ def fly(args) -> None:
     for sc in args.scenarios.split(","):
         for af in args.airframes.split(","):
             for state in args.states.split(","):
-                laws = [x for x in args.laws.split(",") if (sc, af, state, x) not in done]
+                laws = [x for x in laws_of(args, BUILTIN_TITLES)
+                        if (sc, af, state, x) not in done]
                 if not laws:
                     continue
                 work = out / af / state
@@ -117,7 +120,7 @@ def main() -> int:
     ap.add_argument("--scenarios", default="scenario2,scenario1,scenario3,nominal")
     ap.add_argument("--airframes", default="nguyen2020,px4_sih_quadx,gazebo_iris")
     ap.add_argument("--states", default="truth,estimate")
-    ap.add_argument("--laws", default="nn_anftsmc,anftsmc,asmc,smc")
+    add_laws(ap)   # --law A[,B] as quadftc's (the old --laws still parses, hidden)
     ap.add_argument("--out", default="flights/px4_table")
     ap.add_argument("--table", action="store_true", help="print the table of what was flown")
     a = ap.parse_args()

@@ -54,7 +54,7 @@ Protocol (the same for every law; docs/gains.md explains the why):
   the SMC point K = K_max, which the SMC grid flies). K_max = φ / dt with the law's dt
   (1 / imu_rate_hz). Grids: FAULT_GRIDS (72 points each).
 
-Usage:  python tools/tune.py [--seconds 15] [--jobs 2] [--write] [--laws smc,asmc,...]
+Usage:  python tools/tune.py [--seconds 15] [--jobs 2] [--write] [--law smc,asmc,...]
                              [--vehicle vehicles/px4_sih_quadx.toml --preset tuned_sih
                               --limits-from-s 2] [--px4 [--state estimate|truth]]
 Without --write it prints the table and the TOML it would write.
@@ -77,6 +77,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from quadftc_sitl.cliargs import add_laws, laws_of  # noqa: E402
 from quadftc_sitl.controllers import LAWS, PRESETS_FILE  # noqa: E402
 from quadftc_sitl.sim import simulate  # noqa: E402
 from quadftc_sitl.scenario import load_scenario  # noqa: E402
@@ -359,7 +360,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=15.0, help="flight length (s)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
-    ap.add_argument("--laws", default=",".join(x for x in LAWS if x in GRIDS))
+    add_laws(ap)   # --law A[,B] as quadftc's (the old --laws still parses, hidden)
     ap.add_argument("--write", action="store_true", help="write [tuned.*] into presets.toml")
     ap.add_argument("--dump", default=None, help="write every grid point's numbers as JSON here")
     ap.add_argument("--vehicle", default=None, help="another vehicle file (default: the "
@@ -384,7 +385,7 @@ def main(argv=None) -> int:
         if not a.vehicle:
             print("tune.py: --px4 needs --vehicle", file=sys.stderr)
             return 2
-        from quadftc_sitl.core.sensors import sensor_model
+        from quadftc_sitl.vehicle_file import sensor_model
         v = nominal(a.vehicle)
         dt_law = 1.0 / sensor_model(v.vehicle).rate_hz(v.dt_s)
     if not 0.0 <= a.limits_from_s < a.seconds:
@@ -393,7 +394,7 @@ def main(argv=None) -> int:
     if a.vehicle and a.preset in ("tuned", "paper"):
         print("tune.py: --vehicle needs a --preset name of its own", file=sys.stderr)
         return 2
-    laws = [x for x in a.laws.split(",") if x]
+    laws = laws_of(a, [x for x in LAWS if x in GRIDS])
     bad = [x for x in laws if x not in GRIDS]
     if bad:
         print(f"tune.py: no tuning grid for {', '.join(bad)} (grids: {', '.join(GRIDS)})",
@@ -435,7 +436,7 @@ def main(argv=None) -> int:
                          f"{max(p['k_hat_end']):.3g} (K_max {p['gains']['K_max']:.3g})"
                          if "k_hat_fault" in p else ""), flush=True)
     if a.write and set(laws) != set(grids):
-        print("tune.py: --write needs every law tuned in one run (no --laws)", file=sys.stderr)
+        print("tune.py: --write needs every law tuned in one run (no --law)", file=sys.stderr)
         return 2
     if a.dump:
         Path(a.dump).write_text(json.dumps(every, indent=1), encoding="utf-8")

@@ -69,6 +69,7 @@ class VehicleNode(NodeBase):
         self.speed = float(speed)
         self.timeout_s = timeout_ms / 1000.0
         self.paused = start_paused
+        self.pause_scripted = self.pause_logged = False   # (see pause)
         self.pause_at = float(pause_at)
         self.pause_step = self._pause_step(self.pause_at)
         self.stop = False
@@ -144,17 +145,20 @@ class VehicleNode(NodeBase):
             yield
         finally:
             deferred, self._deferred = self._deferred, None
-            for sev, txt, eps in deferred:
-                self.statustext(sev, txt, eps)
+            for sev, txt, eps, log in deferred:
+                self.statustext(sev, txt, eps, log=log)
 
-    def statustext(self, severity: int, text: str, eps=None, now: bool = False) -> None:
+    def statustext(self, severity: int, text: str, eps=None, now: bool = False,
+                   log: bool = True) -> None:
+        """To the ground stations (``eps``: these only), and on stderr unless not ``log``."""
         if self._deferred is not None and not now:
-            self._deferred.append((severity, text, eps))
+            self._deferred.append((severity, text, eps, log))
             return
         for ep in (self.gcs if eps is None else eps):
             for m in statustext_messages(severity, text):
                 ep.send(m, self.sim_ns)
-        self.log(text)
+        if log:
+            self.log(text)
 
     def _broadcast(self, msg) -> None:
         ns = self.sim_ns
@@ -198,8 +202,13 @@ class VehicleNode(NodeBase):
         self.pause_at = v
         self.pause_step = self._pause_step(v)
 
-    def pause(self) -> None:
+    def pause(self, at_pause_step: bool = False) -> None:
+        """Pause; ``at_pause_step``: at SIM_PAUSE_AT, where ``quadftc run``'s driver lands each
+        scripted fault on its step (several a flight: said to the ground stations, as every
+        pause, but not on stderr, where one "SIM paused" per pause by start or command is
+        enough)."""
         self.paused = True
+        self.pause_scripted = self.pause_logged = at_pause_step   # logged: said on stderr
         self.next_pause_notice = 0.0
         self.telemetry.soon(M.MAVLINK_MSG_ID_HEARTBEAT)
 
@@ -208,7 +217,8 @@ class VehicleNode(NodeBase):
         if self.pause_step is not None and self.pause_step <= k:
             self.pause_step = None   # consumed: resuming must not pause again at once
         if self.paused:
-            self.log(f"resumed at t={self.plant.t:.6f}s (step {k})")
+            if not self.pause_scripted:
+                self.log(f"resumed at t={self.plant.t:.6f}s (step {k})")
             self.telemetry.soon(M.MAVLINK_MSG_ID_HEARTBEAT)
         self.paused = False
         self.rt_base = None
@@ -312,7 +322,11 @@ class VehicleNode(NodeBase):
         (time_boot_ms = simulated ms) for scripts (the run driver waits for it)."""
         k = self.plant.step_index
         ms = int(self.plant.time_usec // 1000) & 0xFFFFFFFF
-        self.statustext(M.MAV_SEVERITY_INFO, f"SIM paused at t={self.plant.t:.6f}s (step {k})")
+        # on stderr once per pause (the notice repeats every second while paused), never for
+        # a pause at SIM_PAUSE_AT (see pause)
+        self.statustext(M.MAV_SEVERITY_INFO, f"SIM paused at t={self.plant.t:.6f}s (step {k})",
+                        log=not self.pause_logged)
+        self.pause_logged = True
         self._broadcast(M.MAVLink_named_value_int_message(ms, b"paused", k))
 
     # -- robustness: link guards, signing, controller watch -------------------------------
@@ -513,7 +527,7 @@ class VehicleNode(NodeBase):
                     continue
                 k = self.plant.step_index
                 if not self.paused and self.pause_step is not None and k >= self.pause_step:
-                    self.pause()
+                    self.pause(at_pause_step=True)
                     self.next_hk = 0.0
                     continue
                 if self.paused or not self.relay.seen or not self.simlink.connected:
