@@ -95,12 +95,12 @@ CLI = [sys.executable, "-m", "quadftc_sitl.cli"]
 
 
 def start_vehicle(*args, sim="udpin:127.0.0.1:0", gcs="none", cmd="none", realtime=False,
-                  quiet=True, env=None):
+                  quiet=True, env=None, stderr=None):
     """A ``quadftc vehicle`` process; returns (process, {link: url}) once it is READY. Extra
     ``args`` go on its command line."""
     v = subprocess.Popen([*CLI, "vehicle", "--sim", sim, "--gcs", gcs, "--cmd", cmd,
                           *(["--realtime"] if realtime else []), *(["--quiet"] if quiet else []),
-                          *args], stdout=subprocess.PIPE, text=True, env=env)
+                          *args], stdout=subprocess.PIPE, text=True, env=env, stderr=stderr)
     return v, ready_urls(v, "vehicle")
 
 
@@ -119,6 +119,24 @@ def ready_urls(proc, what="process", timeout=READY_TIMEOUT_S) -> dict[str, str]:
         raise RuntimeError(f"{what} did not start: " + (
             f"nothing on stdout in {timeout:g} s" if line is None else repr(line)))
     return dict(kv.split("=", 1) for kv in line.split()[1:])
+
+
+def wait_line(stream, needle: str, timeout: float, what: str = "process") -> str:
+    """Read ``stream`` (a child's pipe) line by line until one contains ``needle``; that line.
+    Fails if the child says nothing for ``timeout`` seconds or closes the pipe first."""
+    end = time.monotonic() + timeout
+    seen = []
+    while True:
+        left = end - time.monotonic()
+        ready = select.select([stream], [], [], max(left, 0))[0] if left > 0 else []
+        line = stream.readline() if ready else None
+        if not line:
+            raise AssertionError(f"{what} never said {needle!r} "
+                                 f"({'nothing' if line is None else 'its pipe closed'} "
+                                 f"in {timeout:g} s; it said: {seen[-5:]})")
+        if needle in line:
+            return line
+        seen.append(line.rstrip())
 
 
 def start_controller(sim_url, *args, law="nn_anftsmc", quiet=True):

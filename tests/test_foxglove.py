@@ -276,7 +276,17 @@ def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
     1.8 as the ground station: MAVProxy's own telemetry log has >= 20 ATTITUDE per simulated
     second over the flight, spaced by simulated time / speed, and the fault's STATUSTEXT."""
     from pymavlink import mavutil
-    from _sitl import free_udp_port
+    from _sitl import free_udp_port, udp_sockets, wait_read
+
+    def logged():   # what MAVProxy's telemetry log holds so far
+        m = mavutil.mavlink_connection(str(tlog))
+        att, texts = [], []
+        while True:
+            x = m.recv_match(type=["ATTITUDE", "STATUSTEXT"])
+            if x is None:
+                return att, texts
+            (att if x.get_type() == "ATTITUDE" else texts).append((x._timestamp, x))
+
     mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
     if not Path(mavproxy).exists():
         pytest.skip("MAVProxy not installed")
@@ -288,10 +298,10 @@ def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                           stdin=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 30
-        while not tlog.exists() and time.monotonic() < deadline:
+        deadline = time.monotonic() + 30   # MAVProxy listening: its socket bound, its log open
+        while not (tlog.exists() and udp_sockets([port])) and time.monotonic() < deadline:
             time.sleep(0.1)
-        time.sleep(0.5)
+        assert udp_sockets([port]), "MAVProxy did not bind its port"
         t0 = time.monotonic()
         r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "replay", str(flight),
                             "--to", f"udpout:127.0.0.1:{port}", "--speed", "2"],
@@ -299,20 +309,18 @@ def test_replay_in_simulated_time_to_mavproxy(flight, tmp_path):
         r_elapsed = time.monotonic() - t0
         assert r.returncode == 0, r.stderr
         assert "simulated time" in r.stdout
-        time.sleep(1.0)
+        wait_read([port], timeout=30)   # MAVProxy has read every datagram sent to it ...
+        deadline = time.monotonic() + 30    # ... and its log writer has written the last
+        while time.monotonic() < deadline and not (lambda a: a and a[-1][1].time_boot_ms
+                                                   >= 2000)(logged()[0]):
+            time.sleep(0.1)
     finally:
         mp.terminate()
         try:
             mp.wait(timeout=10)
         except subprocess.TimeoutExpired:
             mp.kill()
-    m = mavutil.mavlink_connection(str(tlog))
-    att, texts = [], []
-    while True:
-        x = m.recv_match(type=["ATTITUDE", "STATUSTEXT"])
-        if x is None:
-            break
-        (att if x.get_type() == "ATTITUDE" else texts).append((x._timestamp, x))
+    att, texts = logged()
     sim = [x.time_boot_ms for _, x in att]
     window = [t for t in sim if 500 <= t < 2000]
     assert len(window) / 1.5 >= 20, len(window)

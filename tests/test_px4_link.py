@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as M
 
-from _sitl import CLI, drain, free_udp_port, recv, start_vehicle
+from _sitl import CLI, drain, free_udp_port, ready_urls, recv, start_vehicle
 
 from quadftc_sitl.core import sensors as sn
 from quadftc_sitl.vehicle_file import DEFAULT_VEHICLE
@@ -58,10 +58,10 @@ def _gcs():
                                             source_component=190)
 
 
-def _autopilot(url, scenario, *extra):
+def _autopilot(url, scenario, *extra, stdout=subprocess.DEVNULL):
     return subprocess.Popen([*CLI, "controller", "--law", "nn_anftsmc", "--quiet", "--px4",
                              url.replace("tcpin:", "tcp:"), "--scenario", str(scenario),
-                             *extra], stdout=subprocess.DEVNULL)
+                             *extra], stdout=stdout, text=True)
 
 
 def _fly_to(scenario, pause_s, *ctl_args):
@@ -230,9 +230,12 @@ def test_controller_px4_answers_each_frame_and_retries(tmp_path):
     lsock.bind(("127.0.0.1", 0))
     port = lsock.getsockname()[1]
     lsock.close()                                          # nobody listens yet
-    c = _autopilot(f"tcp:127.0.0.1:{port}", sc)
+    c = _autopilot(f"tcp:127.0.0.1:{port}", sc, stdout=subprocess.PIPE)
     try:
-        time.sleep(0.5)                                    # it retries meanwhile
+        ready_urls(c, "autopilot")   # up: from now on it tries to connect, every 50 ms
+        # nobody listening for 0.5 s: what is under test is that it keeps retrying meanwhile
+        # (this is the time it is given, not a wait for it to reach some state)
+        time.sleep(0.5)
         srv = socket.socket()
         srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         srv.bind(("127.0.0.1", port))

@@ -323,10 +323,12 @@ def test_sigkill_then_recover(tmp_path):
 
     th = threading.Thread(target=reader, daemon=True)
     th.start()
-    deadline = time.monotonic() + 10
-    while not lines and time.monotonic() < deadline:  # wait until it really records
+    deadline = time.monotonic() + 30
+    # the child prints its flush counter at each flush (every 0.2 s): killed after its fifth,
+    # so some flushes are well before the kill (its own events, not a guess at its speed)
+    while len(lines) < 5 and child.poll() is None and time.monotonic() < deadline:
         time.sleep(0.01)
-    time.sleep(1.0)
+    assert len(lines) >= 5, (lines, child.poll())
     kill_t = time.monotonic()
     child.send_signal(signal.SIGKILL)
     child.wait(5)

@@ -19,7 +19,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from _sitl import free_udp_port, ready_urls
+from _sitl import free_udp_port, ready_urls, wait_line
 
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
@@ -66,6 +66,18 @@ class Gcs(threading.Thread):
             time.sleep(0.01)
         return None, None
 
+    def wait_count(self, type_, n, after, timeout=10.0):
+        """Until ``n`` messages of ``type_`` arrived after ``after``: the vehicle's own stream
+        (ATTITUDE at 25 Hz of wall time) as the clock of an observation window."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self.lock:
+                got = sum(1 for t, m in self.msgs if t >= after and m.get_type() == type_)
+            if got >= n:
+                return
+            time.sleep(0.01)
+        raise AssertionError(f"fewer than {n} {type_} in {timeout:g} s")
+
     def count_between(self, type_, first, last) -> int:
         """How many ``type_`` messages arrived between messages ``first`` and ``last``."""
         with self.lock:
@@ -96,9 +108,11 @@ def _vehicle(gcs_port, sim="udpin:127.0.0.1:0", realtime=False):
     return v, urls["sim"].replace("udpin:", "udpout:")
 
 
-def _controller(sim):
+def _controller(sim, quiet=True):
+    """A controller process; not ``quiet``: its log lines on a pipe (``.stderr``)."""
     return subprocess.Popen([*CLI, "controller", "--law", "nn_anftsmc", "--sim", sim,
-                             "--quiet"], stdout=subprocess.DEVNULL)
+                             *(["--quiet"] if quiet else [])], stdout=subprocess.DEVNULL,
+                            stderr=None if quiet else subprocess.PIPE, text=True)
 
 
 def _flying(gcs, after, above_ms, timeout=120.0):   # a hang guard: a cold start is slow
@@ -151,8 +165,9 @@ def test_controller_killed_failsafe_and_reconnect(realtime):
         # (ATTITUDE.time_boot_ms is simulated ms), real time flies on past it
         t_said_ms = round(float(re.search(r"at t=([0-9.]+)s", st.text).group(1)) * 1000)
         assert a == t_said_ms if not realtime else a >= t_said_ms
-        time.sleep(0.4)
-        b = gcs.sim_ms(time.monotonic() - 0.1)
+        t_a = time.monotonic()
+        gcs.wait_count("ATTITUDE", 10, after=t_a)          # 0.4 s of the vehicle's stream
+        b = gcs.sim_ms(t_a)
         if realtime:
             assert b > a                                   # flying on, on the failsafe
             _, att = gcs.wait("ATTITUDE", after=time.monotonic() - 0.1)
@@ -190,16 +205,16 @@ def test_vehicle_killed_controller_waits_and_resumes():
     gcs = Gcs()
     port = free_udp_port()
     v, sim = _vehicle(gcs.port, sim=f"udpin:127.0.0.1:{port}")
-    c = _controller(sim)
+    c = _controller(sim, quiet=False)
     v2 = None
     try:
         t0 = time.monotonic()
         _flying(gcs, t0, 300)
         v.send_signal(signal.SIGKILL)
         v.wait()
-        time.sleep(0.7)                                    # it counts the vehicle lost
+        wait_line(c.stderr, "vehicle lost", 10.0, "controller")   # it counts the vehicle lost
         cpu0 = _cpu_s(c.pid)
-        time.sleep(1.0)
+        time.sleep(1.0)                                    # the window its CPU is measured over
         cpu = _cpu_s(c.pid) - cpu0
         assert c.poll() is None                            # alive ...
         assert cpu < 0.2, cpu                              # ... and idle (no busy error loop)

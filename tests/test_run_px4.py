@@ -86,13 +86,16 @@ def test_autopilot_exits_with_its_parent():
     with socket.socket() as s:   # a TCP port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
+    # the parent exits as soon as its child says READY (printed once its parent watch is set up
+    # and before it first tries to connect): a wait on the child, not a guess at its start time
     spawn = ("import subprocess, sys; p = subprocess.Popen([sys.executable, '-m', "
              "'quadftc_sitl.cli', 'controller', '--law', 'smc', '--px4', "
-             f"'tcp:127.0.0.1:{port}', '--quiet'], stdout=subprocess.DEVNULL, "
-             "stderr=subprocess.DEVNULL); "
-             "print(p.pid, flush=True); import time; time.sleep(1.5)")
-    r = subprocess.run([sys.executable, "-c", spawn], capture_output=True, text=True, timeout=60)
+             f"'tcp:127.0.0.1:{port}', '--quiet'], stdout=subprocess.PIPE, "
+             "stderr=subprocess.DEVNULL, text=True); "
+             "print(p.pid, p.stdout.readline().strip(), flush=True)")
+    r = subprocess.run([sys.executable, "-c", spawn], capture_output=True, text=True, timeout=240)
     pid = int(r.stdout.split()[0])
+    assert r.stdout.split()[1].startswith("READY"), r.stdout
     end = time.monotonic() + 20
     while time.monotonic() < end:
         try:

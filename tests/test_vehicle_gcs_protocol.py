@@ -10,6 +10,7 @@ import re
 import signal
 import socket
 import struct
+import subprocess
 import threading
 import time
 
@@ -389,7 +390,8 @@ def test_fault_lands_on_its_step_over_a_lossy_command_link(tmp_path):
     th = threading.Thread(target=listen_thread, daemon=True)
     th.start()
     v, urls = start_vehicle("--scenario", str(path), "--start-paused", cmd="udpin:127.0.0.1:0",
-                            gcs=f"udpout:127.0.0.1:{gport}")
+                            gcs=f"udpout:127.0.0.1:{gport}", quiet=False,
+                            stderr=subprocess.PIPE)   # a few lines: read at the end
     c = start_controller(urls["sim"], "--scenario", str(path))
     port = int(urls["cmd"].rsplit(":", 1)[1])
     proxy = LossyProxy(("127.0.0.1", port), loss=0.15)
@@ -424,3 +426,8 @@ def test_fault_lands_on_its_step_over_a_lossy_command_link(tmp_path):
             p.terminate()
         for p in (v, c):
             assert p.wait(timeout=10) == 0
+    # its console: the start's pause said once, not again at each pause point the script
+    # used to land the fault (nor each second of a pause: the ground stations hear those)
+    log = v.stderr.read()
+    assert log.count("SIM paused") == 1 and "SIM paused at t=0.000000s" in log, log
+    assert log.count("Fault: motor 4 loss 20%") == 1, log
