@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from _sitl import free_udp_port, start_controller, start_vehicle
@@ -17,6 +18,9 @@ M = mavutil.mavlink
 SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "motor_loss_hover.toml")
 
 
+# 8 s of flight, to judge the relaxed hover 5 s after the loss (tests/test_fdi.py checks the
+# detector itself in the everyday tier)
+@pytest.mark.slow
 def test_detection_reported_and_flown_over_mavlink():
     port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,

@@ -196,6 +196,7 @@ def _thrust_after_drop(s, drop_at, **kw):
     return wrench(last.controls)[0]
 
 
+@pytest.mark.slow   # 2-4 autopilot processes (about 10 s of a loaded machine each)
 @pytest.mark.parametrize("baro", [PRESS_ALT, ABS_PRESS], ids=["pressure_alt", "abs_pressure"])
 def test_barometer_alone_gives_altitude(standin, baro):
     """Accelerometer, gyro and barometer (either of its altitude fields): armed at the first
@@ -214,6 +215,7 @@ def test_barometer_alone_gives_altitude(standin, baro):
     assert t_drop > 1.05 * t_steady, (t_drop, t_steady)
 
 
+@pytest.mark.slow   # 2-4 autopilot processes (about 10 s of a loaded machine each)
 def test_gps_alone_gives_altitude(standin):
     """Accelerometer and gyro flagged, HIL_GPS (3D fix, 10 Hz): altitude from the GPS."""
     steady = standin()
@@ -225,6 +227,7 @@ def test_gps_alone_gives_altitude(standin):
     assert t_drop > 1.05 * t_steady, (t_drop, t_steady)
 
 
+@pytest.mark.slow   # 2-4 autopilot processes (about 10 s of a loaded machine each)
 def test_heading_from_the_magnetometer_when_flagged_else_from_the_gyro_alone(standin):
     """+mag: the heading the field says (±0.5 rad) is flown back to the reference's 0 (yaw
     torque of the opposite sign each way); no magnetometer and no yaw rate: no yaw torque;
@@ -249,6 +252,7 @@ def test_heading_from_the_magnetometer_when_flagged_else_from_the_gyro_alone(sta
     assert wrench(last.controls)[3] > 1e-3
 
 
+@pytest.mark.slow   # 2-4 autopilot processes (about 10 s of a loaded machine each)
 def test_ground_truth_garbage_rates_are_not_flown(standin):
     """A simulator that sends its ground truth with rate fields in another frame (here 50
     rad/s of garbage) and no barometer or GPS: altitude from the ground truth; body rates from

@@ -91,6 +91,7 @@ def test_spooled_flight_same_deterministic_channels_no_spool_left(both):
         assert len(b[topic]) >= 1000
 
 
+@pytest.mark.slow   # a real run killed mid-flight; the spool's equality tests above stay everyday
 def test_sigkill_loses_at_most_a_second_and_recover_decodes(tmp_path):
     path = write_scenario(tmp_path, duration=60.0, fault_t=0.5)
     out = tmp_path / "out"

@@ -166,10 +166,12 @@ loss = 1.0
 def flipped(tmp_path_factory):
     d = tmp_path_factory.mktemp("flip")
     sc = d / "flip.toml"
-    sc.write_text(FLIP.format(duration=4.0, vehicle=DEFAULT_VEHICLE.as_posix()))
+    # 1.5 s: it rolls over by about 0.45 s (in process: |roll| > 3 rad at 0.444 s), then a
+    # second of ground-station attitude from a tumbling vehicle
+    sc.write_text(FLIP.format(duration=1.5, vehicle=DEFAULT_VEHICLE.as_posix()))
     port = free_udp_port()   # the ground-station link: telemetry goes out (nobody listens)
     r = subprocess.run([*CLI, "run", str(sc), "--law", "smc", "--out", str(d / "out"),
-                        "--gcs", f"udpout:127.0.0.1:{port}", "--quiet"],
+                        "--gcs", f"udpout:127.0.0.1:{port}", "--quiet", "--no-figures"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     return {"stdout": r.stdout, "mcap": d / "out" / "flip" / "smc.mcap",
