@@ -1172,6 +1172,87 @@ def run_table(res: dict) -> str:
     return "\n".join(lines)
 
 
+# -- issue 16: where one lockstep step's time goes, per process (--only profile) -------------
+PROFILE_KINDS = {   # cProfile's names of the calls that are not our Python
+    "wait": ("select.select", "posix.sched_yield"),
+    "send": ("'sendto' of '_socket.socket'", "'sendall' of '_socket.socket'",
+             "'send' of '_socket.socket'"),
+    "recv": ("'recvfrom' of '_socket.socket'", "'recv' of '_socket.socket'",
+             "'recv_into' of '_socket.socket'"),
+}
+
+
+def _profile_split(path: Path, steps: int) -> dict:
+    """One node's cProfile statistics -> µs per step waiting, in the socket calls, and in
+    everything else (the codec, the shell, the compiled steps: 'python')."""
+    import pstats
+    st = pstats.Stats(str(path)).stats
+    out = {k: 0.0 for k in PROFILE_KINDS}
+    calls = {k: 0 for k in PROFILE_KINDS}
+    total = 0.0
+    for (_file, _line, name), (_cc, nc, tt, _ct, _callers) in st.items():
+        total += tt
+        for kind, names in PROFILE_KINDS.items():
+            if any(n in name for n in names):
+                out[kind] += tt
+                calls[kind] += nc
+    res = {f"{k}_us": v / steps * 1e6 for k, v in out.items()}
+    res["python_us"] = (total - sum(out.values())) / steps * 1e6
+    res["total_us"] = total / steps * 1e6
+    res.update({f"{k}_calls_per_step": calls[k] / steps for k in ("send", "recv")})
+    return res
+
+
+def profile_figures(work: Path, steps: int, rounds: int) -> dict:
+    """Figure 16: one lockstep step's wall time split per process (the vehicle, the
+    controller), from cProfile over the flight loop only (``QUADFTC_PROFILE``, link/node.py),
+    for each spin policy, recorded; beside the same flight unprofiled and the raw round trip.
+    cProfile's own cost lands in 'python' (roughly doubles it): read the socket calls and the
+    waits as measured, the Python share as an upper bound."""
+    res = {"steps": steps, "raw_udp_spin": raw_udp_round_trip(2.0, spin=True),
+           "raw_udp_block": raw_udp_round_trip(2.0), "policies": {}}
+    _warm(None)
+    for name, spin in (("block", 0.0), ("spin200", 200.0), ("spin5ms", 5000.0)):
+        rows = []
+        for r in range(rounds):
+            d = work / f"prof-{name}-{r}"
+            d.mkdir(parents=True)
+            argv = [SCENARIO.stem, "--law", LAW, "--steps", str(steps), "--no-report",
+                    "--quiet", "--spin-us", repr(spin)]
+            plain = whole_run(argv, None, work / f"plain-{name}-{r}")
+            os.environ["QUADFTC_PROFILE"] = str(d)
+            try:
+                whole_run(argv, None, work / f"prof-out-{name}-{r}")
+            finally:
+                del os.environ["QUADFTC_PROFILE"]
+            split = {f.name.split("-")[0]: _profile_split(f, steps) for f in d.glob("*.pstats")}
+            rows.append({"split": split, "plain_wall_s": plain["wall_s"]})
+        res["policies"][name] = rows
+    return res
+
+
+def profile_table(res: dict) -> str:
+    lines = [f"figure 16: one lockstep step, µs per step per process (cProfile over the loop; "
+             f"{res['steps']} steps, median of {len(next(iter(res['policies'].values())))} "
+             "rounds)",
+             f"  raw UDP round trip: spinning {res['raw_udp_spin']['us_per_round_trip']:.1f} µs,"
+             f" blocking {res['raw_udp_block']['us_per_round_trip']:.1f} µs",
+             f"  {'policy':<9} {'process':<11} {'wait':>8} {'sendto':>8} {'recvfrom':>9} "
+             f"{'python':>8} {'total':>8} {'sends/step':>10}"]
+    for name, rows in res["policies"].items():
+        for proc in ("vehicle", "controller"):
+            cells = [r["split"][proc] for r in rows if proc in r["split"]]
+            if not cells:
+                continue
+
+            def med(k):
+                return _median_spread([c[k] for c in cells])["median"]
+            lines.append(f"  {name:<9} {proc:<11} {med('wait_us'):8.1f} {med('send_us'):8.1f} "
+                         f"{med('recv_us'):9.1f} {med('python_us'):8.1f} {med('total_us'):8.1f} "
+                         f"{med('send_calls_per_step'):10.2f}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -1183,13 +1264,14 @@ def main(argv=None) -> int:
                     help="commit whose plain-Python sensor model and filter are figure 12's "
                          f"baseline (default {SENSORS_BASELINE}; 'none' to skip)")
     ap.add_argument("--flight-child", metavar="SPEC", help=argparse.SUPPRESS)
-    ap.add_argument("--only", choices=("run",), default=None,
+    ap.add_argument("--only", choices=("run", "profile"), default=None,
                     help="run: only issue 16's figures (a whole quadftc run from command to "
                          "exit, the flight loop, the raw round trip, PX4 at 250 Hz, the spin "
-                         "policies; a few minutes)")
-    ap.add_argument("--rounds", type=int, default=3, help="--only run: rounds per figure")
+                         "policies; a few minutes); profile: figure 16, one lockstep step's time "
+                         "per process (waits, socket calls, the rest), per spin policy")
+    ap.add_argument("--rounds", type=int, default=3, help="--only run/profile: rounds per figure")
     ap.add_argument("--loop-steps", type=int, default=None,
-                    help="--only run: steps of each loop-rate flight (default 20000)")
+                    help="--only run/profile: steps of each loop-rate flight (default 20000)")
     ap.add_argument("--flight-steps", type=int, default=None,
                     help="--only run: steps of the whole-run flight (default: all 100 s)")
     ap.add_argument("--run-baseline", default=RUN_BASELINE,
@@ -1197,6 +1279,18 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.flight_child:
         print(json.dumps(flight_child(json.loads(a.flight_child))))
+        return 0
+    if a.only == "profile":
+        with tempfile.TemporaryDirectory(prefix="quadftc-bench-") as tmp:
+            res = {"machine": machine(), "load_before": os.getloadavg(),
+                   "profile": profile_figures(Path(tmp), a.loop_steps or 20000,
+                                              max(1, a.rounds))}
+            res["load_after"] = os.getloadavg()
+        print(profile_table(res["profile"]))
+        print(f"  load average before {res['load_before'][0]:.2f}, after "
+              f"{res['load_after'][0]:.2f} ({os.cpu_count()} CPUs)")
+        if a.json:
+            Path(a.json).write_text(json.dumps(res, indent=2))
         return 0
     if a.only == "run":
         with tempfile.TemporaryDirectory(prefix="quadftc-bench-") as tmp:

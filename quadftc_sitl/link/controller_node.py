@@ -34,7 +34,7 @@ from ..logrow import INTERNALS_FIXED, row_schema
 from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
 from . import guard as link_guard
-from .node import NodeBase, exit_now
+from .node import NodeBase, exit_now, run_loop
 from . import signing
 from .impair import Impairment
 from .options import (OptionError, add_controller_link_args, impair_from_args, key_from_args,
@@ -496,4 +496,4 @@ def main(args) -> int:
                                        "bound": "%s:%d" % node.sim.sock.getsockname()}).encode())
     tap.flush()
     print(f"READY sim={node.sim.url}", flush=True)
-    return exit_now(node.run(), args.record_fd is not None)
+    return exit_now(run_loop(node, "controller"), args.record_fd is not None)

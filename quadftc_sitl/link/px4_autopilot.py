@@ -73,7 +73,7 @@ from ..core.wire import (Observation, decode_motors, encode_motors, euler_rates,
                          quaternion_to_euler)
 from ..scenario import load_scenario, resolve_scenario
 from ..logrow import row_schema
-from .node import NodeBase, exit_now
+from .node import NodeBase, exit_now, run_loop
 from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap,
                         parse_url, statustext_messages, tap_from_fd)
 
@@ -459,4 +459,4 @@ def main(args) -> int:
                                        "urls": {"sim": args.px4}}).encode())
     tap.flush()
     print(f"READY px4={args.px4}", flush=True)
-    return exit_now(node.run(), getattr(args, "record_fd", None) is not None)
+    return exit_now(run_loop(node, "autopilot"), getattr(args, "record_fd", None) is not None)

@@ -36,7 +36,7 @@ from . import signing
 from . import telemetry as tm
 from .commands import CommandServer
 from .failsafe import BACK, LOST, ControllerWatch
-from .node import NodeBase, exit_now
+from .node import NodeBase, exit_now, run_loop
 from .options import (OptionError, add_resend_timeout, add_vehicle_link_args, impair_from_args,
                       key_from_args, timeout_s)
 from .params import ParamTable
@@ -643,5 +643,5 @@ def main(args, live=None) -> int:
     tap.record(K_HELLO, 0, json.dumps({"process": "vehicle", "urls": urls}).encode())
     tap.flush()
     print("READY " + " ".join(f"{k}={v}" for k, v in urls.items()), flush=True)
-    return exit_now(node.run(), args.record_fd is not None)
+    return exit_now(run_loop(node, "vehicle"), args.record_fd is not None)
 
