@@ -547,6 +547,27 @@ def test_replay_sim_window_and_rates(flight):
     assert wall >= 0.045, wall    # 1 s of flight at x20: at least 50 ms (paced, not dumped)
 
 
+def test_replay_loads_no_numba_nor_numpy(flight):
+    """``quadftc replay`` of a lockstep flight to a udpout port reads the log and regenerates the
+    ground-station stream without the flight core (numba, and scipy under it) or numpy
+    (pymavlink's mavutil): what stood between the command and its first frame."""
+    from _sitl import free_udp_port
+    port = free_udp_port()
+    code = ("import sys\nfrom quadftc_sitl import cli\n"
+            f"rc = cli.main(['replay', {str(flight)!r}, '--to', 'udpout:127.0.0.1:{port}', "
+            "'--start', '1.0', '--end', '1.2', '--speed', '50'])\n"
+            "print('MODULES', sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'numba', 'numpy', 'scipy', 'llvmlite'}), rc)\n")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as rx:
+        rx.bind(("127.0.0.1", port))
+        rx.settimeout(5)
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert "MODULES [] 0" in r.stdout, r.stdout
+        assert rx.recv(4096)[0] == 0xFD   # MAVLink 2 frames arrived
+
+
 @pytest.mark.parametrize("cmd", [["run", "--law", "smc", "--steps", "10", "--no-report"],
                                  ["vehicle", "--gcs", "none", "--cmd", "none"]])
 @pytest.mark.slow

@@ -482,6 +482,32 @@ def test_replay_schedule_on_a_simulated_clock(tmp_path):
     assert len(clk.sleeps) == n - 1 - 3          # no sleep for frame 0 nor for the three late
 
 
+def test_replay_long_stall_moves_the_clock_on_instead_of_bursting(tmp_path):
+    """A stall longer than the pacer's slack (0.25 s; a slow first read, a loaded machine): the
+    frames after it keep their spacing from where the replay is, instead of all going out at
+    once to catch up with the recorded schedule."""
+    n, spacing_ns, speed = 20, 40_000_000, 4.0
+    path, _ = _replay_file(tmp_path, n, spacing_ns)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    clk = _SimClock()
+    t0 = clk.t
+    sent_at = []
+
+    def progress(k, log_t):
+        sent_at.append(round((clk.t - t0) * 1000, 6))
+        if k == 6:
+            clk.t += 0.5                         # frame 5 at 50 ms, then 500 ms held up
+
+    count = replay(path, f"udpout:127.0.0.1:{sock.getsockname()[1]}", speed=speed,
+                   progress=progress, clock=clk, sleep=clk.sleep)
+    sock.close()
+    assert count == n
+    # frame 6 was due at 60 ms and goes out at 550 ms, late by 490 ms: the clock moves on by
+    # that, and every later frame keeps its 10 ms spacing after it
+    assert sent_at == [i * 10.0 for i in range(6)] + [550.0 + (i - 6) * 10.0 for i in range(6, n)]
+
+
 def test_replay_window(tmp_path, recorded):
     path, _ = recorded
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

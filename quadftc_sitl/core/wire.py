@@ -29,16 +29,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .frames import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST,  # noqa: F401
+                     _DEG_PER_M_NORTH, _EARTH_R_M)
+from .frames import quaternion_to_euler_ as _quaternion_to_euler_python
 from .jit import Fast, njit
-
-# Home of the simulated flight (PX4 SITL's default, Zurich), for lat/lon/alt in HIL_STATE.
-HOME_LAT_DEG = 47.397742
-HOME_LON_DEG = 8.545594
-HOME_ALT_M = 488.0
-_EARTH_R_M = 6378137.0
-# flat earth around home: metres north/east to degrees
-_DEG_PER_M_NORTH = math.degrees(1.0 / _EARTH_R_M)
-_DEG_PER_M_EAST = math.degrees(1.0 / (_EARTH_R_M * math.cos(math.radians(HOME_LAT_DEG))))
 
 
 class HilState(NamedTuple):
@@ -102,18 +96,8 @@ def euler_to_quaternion_(roll, pitch, yaw):
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
-@njit
-def quaternion_to_euler_(w, x, y, z):
-    """(ok, roll, pitch, yaw); ok is False for a quaternion with no usable norm."""
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not (n > 0 and math.isfinite(n)):
-        return False, 0.0, 0.0, 0.0
-    w, x, y, z = w / n, x / n, y / n, z / n
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    sp = 2 * (w * y - z * x)
-    pitch = math.asin(1.0 if sp > 1 else -1.0 if sp < -1 else sp)
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return True, roll, pitch, yaw
+# (ok, roll, pitch, yaw); ok is False for a quaternion with no usable norm (core/frames.py)
+quaternion_to_euler_ = njit(_quaternion_to_euler_python)
 
 
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:

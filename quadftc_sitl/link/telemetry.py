@@ -19,6 +19,7 @@ from ..sim import vehicle_observation
 from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, attitude_ned, encode_motors, \
     finite_f32, i32
 from . import guard as link_guard
+from .rates import DEFAULT_INTERVALS  # the one table (replay reads it too)
 
 M = mavlink
 BASE_MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -31,18 +32,6 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
 
-# Streamed telemetry, wall-clock intervals in seconds.
-DEFAULT_INTERVALS = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
-    M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 0.04,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.04,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.2,
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.1,
-    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.1,      # relayed from the controller
-    M.MAVLINK_MSG_ID_NAMED_VALUE_INT: 1.0,      # link counters: late, refused, resends, stale
-}
 MIN_INTERVAL_S = 0.001
 
 

@@ -186,6 +186,68 @@ def export_csv(path: str | os.PathLike, out_dir: str | os.PathLike) -> dict[str,
 # ---------------------------------------------------------------- replay
 
 
+class _UdpOut:
+    """``udpout:HOST:PORT``, the usual replay target (a ground station's port), as a plain UDP
+    socket: pymavlink's mavutil imports numpy, a quarter of a second or more before the first
+    frame on 2 cores. Unconnected ``sendto``, as mavutil's udpout: nobody listening yet is not
+    an error (the ground station may start later)."""
+
+    def __init__(self, host: str, port: int):
+        import socket
+        family, kind, proto, _, self.addr = socket.getaddrinfo(host, port,
+                                                               type=socket.SOCK_DGRAM)[0]
+        self.sock = socket.socket(family, kind, proto)
+
+    def write(self, buf: bytes) -> None:
+        self.sock.sendto(buf, self.addr)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _connect(connection_string: str, source_system: int, source_component: int = 1):
+    """The replay's output: udpout as :class:`_UdpOut`, every other form pymavlink knows
+    (udpin, tcp, tcpin, serial ...) through mavutil."""
+    kind, _, rest = connection_string.partition(":")
+    host, _, port = rest.rpartition(":")
+    if kind == "udpout" and host and port.isdigit() and 0 < int(port) < 65536:
+        return _UdpOut(host, int(port))
+    from pymavlink import mavutil
+    return mavutil.mavlink_connection(connection_string, source_system=source_system,
+                                      source_component=source_component)
+
+
+class _Pacer:
+    """Wall-clock deadlines for recorded times (ns) at ``speed``, shared by both replays.
+
+    Absolute (``mono0 + (t - first) / speed``), so sleep errors and short stalls do not
+    accumulate: frames already due go out at once. But never a burst to catch up with a long
+    stall: a replay more than ``slack_s`` behind (the first chunks read and decoded, a loaded
+    machine) moves its clock on by the lag instead, as the real-time vehicle restarts its clock
+    rather than racing (link/vehicle_node.realtime_step). ``rebased`` counts those."""
+
+    def __init__(self, speed: float, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep, min_sleep_s: float = 0.0,
+                 slack_s: float = 0.25):
+        self.speed, self.clock, self.sleep = speed, clock, sleep
+        self.min_sleep_s, self.slack_s = min_sleep_s, slack_s
+        self.first: int | None = None
+        self.mono0 = 0.0
+        self.rebased = 0
+
+    def wait(self, t_ns: int) -> None:
+        """Return when the frame recorded at ``t_ns`` is due."""
+        if self.first is None:
+            self.first, self.mono0 = t_ns, self.clock()
+            return
+        delay = self.mono0 + (t_ns - self.first) / 1e9 / self.speed - self.clock()
+        if delay > self.min_sleep_s:
+            self.sleep(delay)
+        elif delay < -self.slack_s:
+            self.mono0 -= delay
+            self.rebased += 1
+
+
 def replay(
     path: str | os.PathLike,
     connection_string: str,
@@ -211,26 +273,18 @@ def replay(
     after each frame.  Returns the number of frames sent.  ``clock`` and ``sleep`` are the
     wall clock it paces by (a test passes a simulated one to check the schedule exactly).
     """
-    from pymavlink import mavutil
-
     if speed <= 0:
         raise ValueError("speed must be > 0")
     info = check(path, require_complete=False)
     t0 = info.start_ns or 0
     start_ns = None if start_s is None else t0 + int(start_s * 1e9)
     end_ns = None if end_s is None else t0 + int(end_s * 1e9)
-    conn = mavutil.mavlink_connection(connection_string, source_system=source_system)
+    conn = _connect(connection_string, source_system)
     sent = 0
+    pacer = _Pacer(speed, clock, sleep)
     try:
-        first_pub = None
-        mono0 = 0.0
         for log_t, pub, _, _, raw in iter_frames(path, link, direction, start_ns, end_ns):
-            if first_pub is None:
-                first_pub, mono0 = pub, clock()
-            deadline = mono0 + (pub - first_pub) / 1e9 / speed
-            delay = deadline - clock()
-            if delay > 0:
-                sleep(delay)
+            pacer.wait(pub)
             conn.write(raw)
             sent += 1
             if progress is not None:
@@ -250,10 +304,10 @@ _SIM_STREAM = ("HEARTBEAT", "SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LO
 
 
 def sim_stream_intervals() -> dict[str, float]:
-    """Message name -> interval (s) of the regenerated stream (asked when a replay starts: the
-    vehicle's telemetry module loads the flight core, which export and check do not need)."""
+    """Message name -> interval (s) of the regenerated stream (link/rates.py, the vehicle's own
+    table; numba-free)."""
     from pymavlink.dialects.v20 import common as M
-    from ..link.telemetry import DEFAULT_INTERVALS
+    from ..link.rates import DEFAULT_INTERVALS
     return {name: DEFAULT_INTERVALS[getattr(M, f"MAVLINK_MSG_ID_{name}")] for name in _SIM_STREAM}
 
 
@@ -281,11 +335,11 @@ class _SimStream:
 
     def __init__(self, mav):
         from pymavlink.dialects.v20 import common as M
-        from ..core.wire import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST,
-                                 _DEG_PER_M_NORTH, quaternion_to_euler)
+        from ..core.frames import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST,
+                                   _DEG_PER_M_NORTH, quaternion_to_euler_)
         self.M, self.mav = M, mav
         self.home = (HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M, _DEG_PER_M_NORTH, _DEG_PER_M_EAST)
-        self.q2e = quaternion_to_euler
+        self.q2e = quaternion_to_euler_   # (ok, roll, pitch, yaw), plain Python (no numba)
         self.state: dict | None = None
         self.controls: list | None = None
         self.loss = [0.0] * 4
@@ -316,7 +370,9 @@ class _SimStream:
                 M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
                 M.MAV_STATE_ACTIVE, 3)
         if name == "ATTITUDE":
-            r, p, y = self.q2e(q)
+            ok, r, p, y = self.q2e(*(float(v) for v in q))
+            if not ok:   # a quaternion with no usable norm: no attitude to show
+                return None
             return M.MAVLink_attitude_message(ms, r, p, y, s["rollspeed"], s["pitchspeed"],
                                               s["yawspeed"])
         if name == "ATTITUDE_QUATERNION":
@@ -384,9 +440,7 @@ def replay_sim(
                        "ground-station stream (replay it with --wall-time)")
     conn = None
     if connection_string:
-        from pymavlink import mavutil
-        conn = mavutil.mavlink_connection(connection_string, source_system=source_system,
-                                          source_component=source_component)
+        conn = _connect(connection_string, source_system, source_component)
     from pymavlink.dialects.v20 import common as M
     mav = M.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
     stream = _SimStream(mav)
@@ -402,11 +456,13 @@ def replay_sim(
             conn.write(msg.pack(mav))
             sent += 1
 
-    def want(ch) -> bool:
-        return ch.message_encoding == "json"
+    # the channels the regenerated stream is made of; --live serves every JSON channel
+    needed = {_STATE, _CONTROLS, _FAULTS, text_topic}
 
-    mono0 = None
-    first = None
+    def want(ch) -> bool:
+        return ch.message_encoding == "json" and (live is not None or ch.topic in needed)
+
+    pacer = _Pacer(speed, min_sleep_s=0.0005)
     try:
         for schema, ch, msg in _iter_channel_messages(path, want, start_ns, end_ns):
             t = msg.log_time
@@ -415,11 +471,7 @@ def replay_sim(
             if end_ns is not None and t >= end_ns:
                 continue
             topic = ch.topic
-            if first is None:
-                first, mono0 = t, time.monotonic()
-            delay = mono0 + (t - first) / 1e9 / speed - time.monotonic()
-            if delay > 0.0005:
-                time.sleep(delay)
+            pacer.wait(t)
             if live is not None and topic not in _WELL_KNOWN:
                 if schema is not None and topic not in live.schemas:
                     live.schemas[topic] = (schema.name, schema.data)
