@@ -22,7 +22,7 @@ def test_each_node_profiles_its_loop(tmp_path, monkeypatch):
         # one HIL_STATE_QUATERNION (vehicle) or HIL_ACTUATOR_CONTROLS (controller) a step, at
         # least: the loop was profiled, not the start (whose imports would dominate)
         assert sends >= STEPS, (name, sends)
-        assert not any(fn in ("_build_plant", "_build_controller", "ensure_compiled")
+        assert not any(fn in ("assemble_plant", "assemble_controller", "ensure_compiled")
                        for (_f, _l, fn) in st), name   # the node's start is not in it
 
 
