@@ -123,6 +123,28 @@ def check_preset(name: str) -> str:
     return name
 
 
+# -- motor FDI ---------------------------------------------------------------------------------
+
+def add_fdi(p, default_help: str) -> None:
+    p.add_argument("--fdi", default=None, metavar="off|watch|supervise",
+                   help="motor fault detection (docs/fdi.md): watch = STATUSTEXT at a "
+                        "detection and a clearing, NAMED_VALUE_FLOAT fdi_m1..4, HEARTBEAT "
+                        "EMERGENCY while a motor is declared failed; supervise = also fly the "
+                        "degraded modes (reallocation below the full-attitude bound, relaxed "
+                        f"hover past it); off; default {default_help}")
+
+
+def fdi_of(args, scenario_fdi: str) -> str:
+    """``--fdi`` if given (checked), else the scenario's ``[fdi] mode``."""
+    from .controllers.spin import FDI_MODES
+    v = getattr(args, "fdi", None)
+    if v is None:
+        return scenario_fdi
+    if v not in FDI_MODES:
+        raise UsageError(f"--fdi: unknown mode {v!r} (known: {', '.join(FDI_MODES)})")
+    return v
+
+
 # -- outputs -----------------------------------------------------------------------------------
 
 def add_figures(p, default_help: str) -> None:

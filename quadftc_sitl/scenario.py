@@ -20,6 +20,8 @@ Example (see ``scenarios/scenario1.toml``)::
     end_s = 42.0                                # optional: healthy again from here
     [plant]
     model = "rigid_body"                        # optional: overrides the vehicle file's
+    [fdi]
+    mode = "supervise"                          # optional: off (default) | watch | supervise
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ class Scenario:
     disturbance: Disturbance
     inertia_mismatch: float
     source: str = ""
+    fdi: str = "off"   # [fdi] mode: what the controller does with the motor FDI (--fdi)
 
     @property
     def steps(self) -> int:
@@ -135,10 +138,14 @@ def load_scenario(path: str | Path) -> Scenario:
             end = f.number("end_s", lo=ts, hi=1e6, lo_open=True)
             events.append(FaultEvent(end, motor, 0.0))
         f.done()
+    from .controllers.spin import FDI_MODES
+    fdi = t.table("fdi", {})
+    fdi_mode = fdi.string("mode", "off", choices=FDI_MODES)
+    fdi.done()
     t.done()
     return Scenario(name=name, description=desc, path=str(path), duration_s=duration, dt_s=dt,
                     vehicle=vehicle, reference=reference, initial_attitude_rad=att0,
                     faults=FaultSchedule(tuple(events)), disturbance=disturbance,
-                    inertia_mismatch=mismatch, source=text)
+                    inertia_mismatch=mismatch, source=text, fdi=fdi_mode)
 
 

@@ -32,6 +32,15 @@ def test_shipped_scenarios_load(root, name):
     assert sc.duration_s == 100.0 and sc.dt_s == 0.001 and sc.steps == 100_000
 
 
+def test_fdi_mode_of_a_scenario(tmp_path, root):
+    """[fdi] mode: the motor-loss scenarios fly with the supervisor, the paper's without FDI."""
+    assert load_scenario(root / "scenarios" / "motor_loss_hover.toml").fdi == "supervise"
+    assert load_scenario(root / "scenarios" / "motor_loss_hover_iris.toml").fdi == "supervise"
+    assert load_scenario(root / "scenarios" / "scenario2.toml").fdi == "off"
+    p = _write(tmp_path, root, GOOD.replace("[[fault]]", "[fdi]\nmode = \"watch\"\n[[fault]]"))
+    assert load_scenario(p).fdi == "watch"
+
+
 def test_paper_scenarios_as_reading_lists_them(root):
     s1 = load_scenario(root / "scenarios" / "scenario1.toml")
     assert [(e.t_s, e.motor, e.loss) for e in s1.faults.events] == [(22, 4, 0.2), (52, 3, 0.25)]
@@ -57,6 +66,8 @@ def test_paper_scenarios_as_reading_lists_them(root):
     (("duration_s = 2.0", "duration_s = \"long\""), "duration_s"),
     (("[[fault]]", "[[fault]\n"), "not valid TOML"),
     (("loss = 0.2", "loss = nan"), "fault[0].loss"),
+    (("[[fault]]", "[fdi]\nmode = \"on\"\n[[fault]]"), "fdi.mode"),
+    (("[[fault]]", "[fdi]\nmodes = \"watch\"\n[[fault]]"), "unknown key 'fdi.modes'"),
 ])
 def test_bad_scenarios_refused_by_name(tmp_path, root, change, needle):
     text = GOOD.replace(*change)

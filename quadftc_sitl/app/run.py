@@ -226,7 +226,7 @@ class Flight:
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
                  steps: int | None = None, quiet: bool = False, progress: bool = True,
                  spin_us: float = None, record: str = "vehicle", live=None,
-                 px4: str | None = None):
+                 px4: str | None = None, fdi: str | None = None):
         # px4 "estimate" / "truth": the pair speaks PX4's simulator protocol over TCP (the
         # vehicle listens on a free port, the autopilot flies on its filter or the truth)
         if px4 not in (None, "estimate", "truth"):
@@ -234,6 +234,8 @@ class Flight:
         if px4 is not None and realtime:
             raise ValueError("--px4 flies in lockstep only (no --realtime)")
         self.px4 = px4
+        # the motor FDI (--fdi): None = the scenario's [fdi] mode, which the controller reads
+        self.fdi = fdi
         self.scenario_path, self.scenario, self.law, self.preset = scenario_path, scenario, \
             law, preset
         self.out, self.realtime, self.speed, self.gcs = out, realtime, speed, gcs
@@ -333,7 +335,8 @@ class Flight:
         self._spawn("controller", ["controller", "--law", self.law, "--preset", self.preset,
                                    "--scenario", str(self.scenario_path), *sim,
                                    *self.spin_of["controller"],
-                                   *self.record_flags["controller"]])
+                                   *self.record_flags["controller"],
+                                   *(["--fdi", self.fdi] if self.fdi is not None else [])])
 
     def fly(self) -> Path:
         self.procs, self.socks, self.collectors = {}, {}, []
@@ -386,6 +389,7 @@ class Flight:
                 "scenario": sc.name, "scenario_path": str(self.scenario_path), "law": self.law,
                 "preset": self.preset, "mode": "realtime" if self.realtime else "lockstep",
                 "protocol": f"px4-tcp ({self.px4})" if self.px4 else "udp",
+                "fdi": self.fdi if self.fdi is not None else sc.fdi,
                 "speed": self.speed, "spin_us": self.spin[1], "record": self.record,
                 "dt_s": sc.dt_s, "steps": self.steps,
                 "duration_s": self.steps * sc.dt_s, "gcs": self.gcs,
@@ -509,11 +513,11 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
                 gcs="none", steps=None, quiet=False, progress=True, report=True,
                 spin_us=None, record="vehicle", link_options: LinkOptions | None = None,
                 live=None, px4: str | None = None, load_logs: bool = True,
-                figures=True) -> dict:
+                figures=True, fdi: str | None = None) -> dict:
     """Fly ``laws`` on a scenario, one pair of nodes each; the report (unless ``report`` is
     false) with its figures in ``figures`` (True: OUT/<scenario>/, None: no figures).
     ``load_logs=False`` (``quadftc run --no-report``): the flights' FlightLogs are not read
-    back (``logs`` is empty)."""
+    back (``logs`` is empty). ``fdi``: off / watch / supervise, None = the scenario's."""
     # nothing heavy is imported before the first flight's children are started (Flight.fly)
     from ..scenario_path import resolve_scenario
     path = resolve_scenario(scenario_arg)
@@ -529,7 +533,8 @@ def run_flights(scenario_arg, laws, preset="tuned", out="flights", realtime=Fals
         ensure_compiled()
     for law in laws:
         f = Flight(path, sc, law, preset, root if sc is None else root / sc.name,
-                   realtime, speed, gcs, steps, quiet, progress, spin_us, record, live, px4)
+                   realtime, speed, gcs, steps, quiet, progress, spin_us, record, live, px4,
+                   fdi)
         if link_options is not None:
             f.link_options = link_options
         mcap = f.fly()
@@ -598,16 +603,19 @@ def register(sub) -> None:
                    help="also serve the flight to Foxglove over its WebSocket protocol "
                         "(default 127.0.0.1:8765): the recording's channels, thinned to 20 Hz "
                         "of simulated time, and the 3D/Log channels; never slows the flight")
+    from ..cliargs import add_fdi
+    add_fdi(p, "the scenario's [fdi] mode (off if it has none; motor_loss_hover*: supervise)")
     add_run_link_args(p)
     p.set_defaults(func=main)
 
 
 def main(args) -> int:
-    from ..cliargs import check_laws, check_preset, figures_of, laws_of, scenario_of
+    from ..cliargs import check_laws, check_preset, fdi_of, figures_of, laws_of, scenario_of
     from ..controllers import LAWS
     laws = tuple(laws_of(args, LAWS))
     check_laws(laws)
     check_preset(args.preset)
+    fdi_of(args, "off")   # a bad --fdi is refused before anything starts
     scenario = scenario_of(args)
     realtime = args.realtime or args.speed is not None
     if args.px4 and realtime:
@@ -638,7 +646,7 @@ def main(args) -> int:
         run_flights(scenario, laws, args.preset, args.out, realtime, speed, args.gcs,
                     args.steps, args.quiet, True, not args.no_report, args.spin_us,
                     args.record, live=live, px4=args.px4, load_logs=not args.no_report,
-                    figures=figures_of(args, True))
+                    figures=figures_of(args, True), fdi=args.fdi)
     except DriverError as e:
         if interrupted():
             print("quadftc run: interrupted; the flight file is complete", file=sys.stderr)

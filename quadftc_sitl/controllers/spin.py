@@ -28,6 +28,10 @@ import numpy as np
 from ..core.feasibility import roles
 from ..core.vehicle import Vehicle
 
+# what a flight does with the FDI (quadftc run/controller --fdi, a scenario's [fdi] mode):
+# nothing; watch and report; watch, report and fly the degraded modes (Supervisor act=True)
+FDI_MODES = ("off", "watch", "supervise")
+
 
 def reallocate(v: Vehicle, wrench, motor: int, loss: float) -> np.ndarray:
     """u = (A diag(1 - s))⁻¹ wrench with the loss ``s`` on ``motor`` alone, saturated."""

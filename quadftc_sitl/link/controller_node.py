@@ -448,11 +448,8 @@ def register(sub) -> None:
     p.add_argument("--no-record-internals", dest="record_internals", action="store_false",
                    help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
-    p.add_argument("--fdi", default="off", choices=("off", "watch", "supervise"),
-                   help="motor fault detection (docs/fdi.md): watch = STATUSTEXT, "
-                        "NAMED_VALUE_FLOAT fdi_m1..4, HEARTBEAT EMERGENCY while a motor is "
-                        "declared failed; supervise = also fly the degraded modes (reallocation "
-                        "below the full-attitude bound, relaxed hover past it)")
+    from ..cliargs import add_fdi
+    add_fdi(p, "the scenario's [fdi] mode (off if it has none)")
     p.add_argument("--px4", default=None, metavar="tcp:HOST:PORT",
                    help="be a PX4-style autopilot instead: connect to a PX4-style simulator "
                         "(quadftc vehicle --px4, jMAVSim, Gazebo) and answer each HIL_SENSOR "
@@ -472,17 +469,19 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from ..cliargs import check_laws, check_preset, scenario_of
+    from ..cliargs import check_laws, check_preset, fdi_of, scenario_of
     check_laws([args.law])
+    fdi_of(args, "off")   # a bad --fdi is refused before anything starts
     check_preset(args.preset)
     args.scenario = scenario_of(args)
     if args.px4:
         from .px4_autopilot import main as px4_main
         return px4_main(args)
     scenario = load_scenario(resolve_scenario(args.scenario))
+    fdi = fdi_of(args, scenario.fdi)
     tap = tap_from_fd(args.record_fd, frames=args.record_frames)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet,
-                          fdi=args.fdi)
+                          fdi=fdi)
     try:
         node.setup_links(key_from_args(args), impair_from_args(args),
                          timeout_s(args.vehicle_timeout_s, "--vehicle-timeout-s"))
