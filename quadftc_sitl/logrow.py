@@ -6,7 +6,9 @@ process lays its rows out from :data:`STEP_FIELDS` (:func:`row_schema`) and form
 :class:`JsonRow`; ``quadftc run`` declares the channel with :func:`internals_schema`; the
 flight-log reader (``recording.flightlog``) tells the fixed fields from the law's internals by
 :data:`INTERNALS_FIXED`.  Adding a logged field: one entry in :data:`STEP_FIELDS`, and its
-value where the controller builds the row (``link/controller_node.py``, in this order).
+value where the controller builds the row (``link/controller_node.py``, in this order).  A
+flight with the motor FDI (``--fdi watch|supervise``) has the :data:`FDI_FIELDS` after them,
+each entry with the function that reads its value (:func:`fdi_values`): adding one is one entry.
 
 Imports neither numpy nor numba: reading a flight log (``quadftc report``) needs no compiler.
 """
@@ -19,8 +21,8 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:   # annotations only: reading a flight log imports no numpy from here
     import numpy as np
 
-__all__ = ["DOC", "FlightLog", "INTERNALS_FIXED", "INTERNALS_TOPIC", "JsonRow", "SCALARS",
-           "STEP_FIELDS", "internals_row", "internals_schema", "row_schema"]
+__all__ = ["DOC", "FDI_FIELDS", "FDI_KEYS", "FlightLog", "INTERNALS_FIXED", "INTERNALS_TOPIC", "JsonRow", "SCALARS",
+           "STEP_FIELDS", "fdi_values", "internals_row", "internals_schema", "row_schema"]
 
 INTERNALS_TOPIC = "/controller/internals"
 
@@ -34,10 +36,30 @@ STEP_FIELDS = (
     ("thrust", 1, True, "commanded U_T (N)"),
     ("motors", 4, False, "motor commands u_1..u_4 as the plant receives them"),
 )
+# (name, size, scalar, description, value(supervisor, body_rates, altitude_m) -> tuple): the
+# motor FDI and the degraded-mode supervisor (controllers/spin.py Supervisor, docs/fdi.md) in the
+# rows of a flight that runs them, after STEP_FIELDS; the flight log keeps them apart from the
+# law's internals (FlightLog.extra["fdi"])
+FDI_FIELDS = (
+    ("fdi_estimate", 4, False, "each motor's single-motor loss estimate (0 healthy, 1 lost)",
+     lambda s, w, z: s.fdi.estimates()),
+    ("fdi_motor", 1, True, "motor declared failed (0: none)", lambda s, w, z: (s.fdi.motor,)),
+    ("fdi_loss", 1, True, "the declared motor's loss as estimated (0: none)",
+     lambda s, w, z: (s.fdi.loss,)),
+    ("fdi_onset_s", 1, True, "when the declared fault began, as estimated (s; 0: none)",
+     lambda s, w, z: (s.fdi.onset_s if s.fdi.motor else 0.0,)),
+    ("fdi_mode", 1, True, "supervisor: 0 nominal, 1 reallocated, 2 relaxed hover (yaw free)",
+     lambda s, w, z: (s.mode,)),
+    ("body_rates", 3, False, "body rates p, q, r the FDI saw (rad/s, FLU): the spin rate",
+     lambda s, w, z: w),
+    ("altitude_m", 1, True, "altitude (m; the row's attitude's source: --px4 the truth)",
+     lambda s, w, z: (z,)),
+)
+FDI_KEYS = tuple(f[0] for f in FDI_FIELDS)
 INTERNALS_FIXED = tuple(f[0] for f in STEP_FIELDS)
 # these fields are JSON numbers, every other one a list (of 1 too)
-SCALARS = tuple(f[0] for f in STEP_FIELDS if f[2])
-DOC = {f[0]: f[3] for f in STEP_FIELDS}
+SCALARS = tuple(f[0] for f in STEP_FIELDS + FDI_FIELDS if f[2])
+DOC = {f[0]: f[3] for f in STEP_FIELDS + FDI_FIELDS}
 DOC.update({
     "s": "sliding variable per axis", "eta_hat": "switching-gain estimate per axis",
     "h_hat": "estimate of h = I / gamma per axis", "w_norm": "|W| of the RBF weights per axis",
@@ -64,9 +86,19 @@ class FlightLog:
     extra: dict = field(default_factory=dict)
 
 
-def row_schema(internals: dict) -> list[tuple[str, int]]:
-    """[(name, n)] of a row: :data:`STEP_FIELDS`, then the law's ``internals()`` in order."""
-    return [(f[0], f[1]) for f in STEP_FIELDS] + [(k, len(v)) for k, v in internals.items()]
+def row_schema(internals: dict, fdi: bool = False) -> list[tuple[str, int]]:
+    """[(name, n)] of a row: :data:`STEP_FIELDS`, with ``fdi`` the :data:`FDI_FIELDS`, then
+    the law's ``internals()`` in order."""
+    return [(f[0], f[1]) for f in STEP_FIELDS + (FDI_FIELDS if fdi else ())] + \
+        [(k, len(v)) for k, v in internals.items()]
+
+
+def fdi_values(sup, body_rates, altitude_m: float) -> list[float]:
+    """The :data:`FDI_FIELDS` of a row, flat, in order, from the supervisor after its step."""
+    out: list[float] = []
+    for f in FDI_FIELDS:
+        out.extend(f[4](sup, body_rates, altitude_m))
+    return out
 
 
 class JsonRow:

@@ -27,10 +27,10 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..core.reference import HoldReference
 from ..sim import build_controller, controller_step
-from ..core.wire import HilState, decode_motors, encode_motors, euler_to_quaternion, \
+from ..core.wire import HilState, decode_motors, euler_to_quaternion, \
     quaternion_to_euler, state_is_finite
 from ..scenario import load_scenario, resolve_scenario
-from ..logrow import INTERNALS_FIXED, row_schema
+from ..logrow import FDI_KEYS, INTERNALS_FIXED, row_schema
 from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
                         statustext_messages, tap_from_fd)
 from . import guard as link_guard
@@ -73,26 +73,21 @@ class ControllerNode(NodeBase):
     def __init__(self, scenario, law: str, preset: str, sim_url: str, tap: Tap,
                  quiet: bool = False, fdi: str = "off"):
         self.scenario = scenario
-        self.sup = None
-        if fdi != "off":
-            from ..controllers.spin import Supervisor
-            v = scenario.vehicle
-            self.sup = Supervisor(v, scenario.dt_s, act=fdi == "supervise")
-            self.u_prev = [v.hover_u] * len(v.motors)
-        self.fdi_mode = fdi
-        self.next_fdi_report = 0.0
-        self.last_mode = 0
         self.fc = build_controller(scenario, law, preset)
         self.law = self.fc.law
         self.law_name, self.preset = law, preset
+        self.fdi = None   # the motor FDI and supervisor (--fdi watch|supervise), link/fdi_shell.py
+        if fdi != "off":
+            from .fdi_shell import FdiShell
+            self.fdi = FdiShell(scenario.vehicle, scenario.dt_s, fdi, self.statustext)
         self.tap = tap
         self.quiet = quiet
         self.sim = Endpoint(sim_url, "sim_ctl", tap, SYSID, COMPID)
         self.names = gain_param_names(self.law)
         self.name_list = list(self.names)
-        self.schema = row_schema(self.law.internals())
+        self.schema = row_schema(self.law.internals(), fdi=self.fdi is not None)
         self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
-        self.internal_keys = [k for k, _ in self.schema[len(INTERNALS_FIXED):]]
+        self.internal_keys = [k for k, _ in self.schema if k not in INTERNALS_FIXED + FDI_KEYS]
         self.target_every = max(1, int(round(1.0 / (ATTITUDE_TARGET_HZ * scenario.dt_s))))
         self.cache_time: int | None = None
         self.cache_controls = None
@@ -144,8 +139,12 @@ class ControllerNode(NodeBase):
             if self.refused_states <= 3:
                 self.statustext(M.MAV_SEVERITY_ERROR, f"state refused: {e}")
             return
-        if self.sup is not None:
-            controls = self.supervise(hil, obs, controls)
+        if self.fdi is not None:
+            st = self.fc.last
+            controls = self.fdi.step(obs.t_s, (hil.rollspeed, -hil.pitchspeed, -hil.yawspeed),
+                                     obs.attitude, obs.altitude_m, obs.climb_m_s,
+                                     self.fc.reference.altitude_m, (st.thrust, *st.torques),
+                                     controls)   # FRD rates -> FLU
         self.sim.send_fields(HIL_ACTUATOR_CONTROLS, (tu, controls, MODE, FLAGS), ns)
         self.cache_time, self.cache_controls = tu, controls
         self.steps += 1
@@ -157,6 +156,8 @@ class ControllerNode(NodeBase):
             vals = [obs.t_s, *obs.attitude, *st.reference, *st.error,
                     *st.torques, st.thrust, *decode_motors(controls, v.u_min, v.u_max,
                                                              speed=v.command_map == "speed")]
+            if self.fdi is not None:
+                vals.extend(self.fdi.row_values())
             for vv in self.law.internals().values():
                 vals.extend(vv)
             # binary (one pack, ~1 µs): the recorder formats the JSON after the flight, off
@@ -164,42 +165,6 @@ class ControllerNode(NodeBase):
             self.tap.record(K_ROW, ns, self.row.pack(*vals))
         if self.steps % self.target_every == 1 or self.target_every == 1:
             self.send_attitude_target(obs.t_s, st)
-
-    def supervise(self, hil, obs, controls):
-        """The FDI on this state (the commands it saw: those sent at the last one), the degraded
-        modes' commands in place of the law's, STATUSTEXT on a detection or a clearing."""
-        v, st, sup = self.fc.vehicle, self.fc.last, self.sup
-        speed = v.command_map == "speed"
-        u, ev = sup.step(obs.t_s, self.u_prev, (hil.rollspeed, -hil.pitchspeed, -hil.yawspeed),
-                         obs.attitude, obs.altitude_m, obs.climb_m_s,
-                         self.fc.reference.altitude_m, (st.thrust, *st.torques))
-        if u is not None:
-            controls = encode_motors(tuple(u), v.u_min, v.u_max, speed)
-        self.u_prev = decode_motors(controls, v.u_min, v.u_max, speed=speed)
-        f = sup.fdi
-        if ev > 0:
-            what = {1: "reallocating around it", 2: "relaxed hover, yaw free"}.get(
-                sup.mode, "watching only")
-            self.statustext(M.MAV_SEVERITY_CRITICAL,
-                            f"FDI: motor {ev} failed, loss {f.loss:.2f} since "
-                            f"t={f.onset_s:.3f}s; {what}")
-        elif ev < 0:
-            self.statustext(M.MAV_SEVERITY_NOTICE,
-                            f"FDI: motor {-ev} recovered at t={obs.t_s:.3f}s; nominal control")
-        if sup.mode == 2 and self.last_mode != 2:
-            m = f.motor
-            self.statustext(M.MAV_SEVERITY_WARNING,
-                            f"FDI: motor {m} loss {f.loss:.2f} past its full-attitude bound "
-                            f"{sup.bounds[m]:.2f}: relaxed hover, yaw free")
-        self.last_mode = sup.mode
-        return controls
-
-    def send_fdi_estimates(self) -> None:
-        """Each motor's single-motor loss estimate, NAMED_VALUE_FLOAT fdi_m1 .. fdi_m4."""
-        ms = int(self.last_ns // 1_000_000) & 0xFFFFFFFF
-        for i, e in enumerate(self.sup.fdi.estimates()):
-            self.sim.send(M.MAVLink_named_value_float_message(ms, f"fdi_m{i + 1}".encode(),
-                                                              float(e)), self.last_ns)
 
     def send_attitude_target(self, t_s: float, st) -> None:
         xd, xd_dot, _ = self.fc.reference.at(t_s)
@@ -372,7 +337,7 @@ class ControllerNode(NodeBase):
                 "impair": self.sim.impair.stats() if self.sim.impair is not None else None}
 
     def heartbeat(self) -> None:
-        degraded = self.sup is not None and self.sup.fdi.motor != 0
+        degraded = self.fdi is not None and self.fdi.degraded
         self.sim.send(M.MAVLink_heartbeat_message(
             M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
             M.MAV_STATE_EMERGENCY if degraded else M.MAV_STATE_ACTIVE, 3), self.last_ns)
@@ -389,9 +354,10 @@ class ControllerNode(NodeBase):
                     next_hb = now + HEARTBEAT_S
                     self.heartbeat()
                     self.watch_links(now)
-                    if self.sup is not None and now >= self.next_fdi_report:
-                        self.next_fdi_report = now + 1.0
-                        self.send_fdi_estimates()
+                    if self.fdi is not None and now >= self.fdi.next_report:
+                        self.fdi.next_report = now + 1.0
+                        for m in self.fdi.estimate_messages(int(self.last_ns // 1_000_000)):
+                            self.sim.send(m, self.last_ns)
                     if not self.hello_sent and sim.peer is not None and self.steps:
                         self.hello_sent = True
                         self.statustext(M.MAV_SEVERITY_INFO,

@@ -95,7 +95,8 @@ SOURCE_NAMES = {"baro": "barometer", "gps": "GPS", "truth": "ground truth"}
 class Px4Autopilot(NodeBase):
     def __init__(self, scenario, law: str, preset: str, url: str, state: str = "estimate",
                  alt_source: str = "auto", rate_hz: float | None = None, tau_s: float = 5.0,
-                 quiet: bool = False, tap: Tap | None = None, record_internals: bool = True):
+                 quiet: bool = False, tap: Tap | None = None, record_internals: bool = True,
+                 fdi: str = "off"):
         kind, self.host, self.port = parse_url(url)
         if kind != "tcp":
             raise ValueError(f"--px4 wants tcp:HOST:PORT (the autopilot connects), got {url!r}")
@@ -124,7 +125,14 @@ class Px4Autopilot(NodeBase):
         self.tap = tap if tap is not None else Tap(None)
         # a row per answered frame when recording (the truth asked every frame for it)
         self.recording = self.tap.sock is not None and record_internals
-        self.schema = row_schema(self.fc.law.internals()) + [("estimate", 3)]
+        # the motor FDI and supervisor on what the autopilot sees (link/fdi_shell.py, the UDP
+        # controller's): the filter's attitude, the gyro's rates, the altitude source, at dt
+        self.fdi = None
+        if fdi != "off":
+            from .fdi_shell import FdiShell
+            self.fdi = FdiShell(self.vehicle, self.dt, fdi, self._say_now)
+        self.schema = row_schema(self.fc.law.internals(), fdi=self.fdi is not None) + \
+            [("estimate", 3)]
         self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
         if self.tap.sock is not None:
             self.tap.record(K_ROWSCHEMA, 0, json.dumps({"law": law, "preset": preset,
@@ -165,6 +173,11 @@ class Px4Autopilot(NodeBase):
         for m in statustext_messages(severity, text):
             self.ep.send(m, ns)
 
+    def _say_now(self, severity: int, text: str) -> None:
+        self.say(severity, text, self.frame_ns)
+
+    frame_ns = 0   # sim time of the frame being answered (ns)
+
     # -- link -----------------------------------------------------------------------------
     def connect(self) -> bool:
         try:   # one try (the loop retries, and stays responsive to SIGTERM)
@@ -187,7 +200,11 @@ class Px4Autopilot(NodeBase):
         self.next_hb = time.monotonic() + 1.0
         self.ep.send(M.MAVLink_heartbeat_message(
             M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, MODE if self.armed else DISARMED, 0,
-            M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY, 3), 0)
+            M.MAV_STATE_STANDBY if not self.armed else M.MAV_STATE_EMERGENCY
+            if self.fdi is not None and self.fdi.degraded else M.MAV_STATE_ACTIVE, 3), 0)
+        if self.fdi is not None and self.armed:   # each motor's estimate, at 1 Hz wall
+            for m in self.fdi.estimate_messages(self.frame_ns // 1_000_000):
+                self.ep.send(m, self.frame_ns)
 
     # -- what the simulator sends --------------------------------------------------------
     def _alt_sample(self, src: str, alt_m: float) -> None:
@@ -353,10 +370,17 @@ class Px4Autopilot(NodeBase):
             self.ep.send(M.MAVLink_hil_actuator_controls_message(
                 m.time_usec, [0.0] * 16, DISARMED, FLAGS), m.time_usec * 1000)
             return
+        self.frame_ns = m.time_usec * 1000
         try:
             obs = self.observation(m)
             u = self.fc.update(obs)
             controls = encode_motors(u, self.vehicle.u_min, self.vehicle.u_max, self.speed_map)
+            if self.fdi is not None:
+                st = self.fc.last
+                controls = self.fdi.step(obs.t_s, (m.xgyro, -m.ygyro, -m.zgyro), obs.attitude,
+                                         obs.altitude_m, obs.climb_m_s,
+                                         self.fc.reference.altitude_m,
+                                         (st.thrust, *st.torques), controls)   # FRD -> FLU
             if not all(math.isfinite(c) for c in controls):
                 raise ValueError("non-finite command")
             self.last_controls = controls
@@ -385,6 +409,8 @@ class Px4Autopilot(NodeBase):
         ref = st.reference
         err = [att[0] - ref[0], att[1] - ref[1], est.wrap(att[2] - ref[2])]   # as flight.py
         vals = [obs.t_s, *att, *ref, *err, *st.torques, st.thrust, *u]
+        if self.fdi is not None:   # the altitude of the row: the truth, as its attitude
+            vals.extend(self.fdi.row_values(self.z0 + h.alt / 1000.0 - self.alt0["truth"]))
         for vv in self.fc.law.internals().values():
             vals.extend(vv)
         vals.extend(obs.attitude)
@@ -442,7 +468,9 @@ class Px4Autopilot(NodeBase):
 
 
 def main(args) -> int:
+    from ..cliargs import fdi_of
     scenario = load_scenario(resolve_scenario(args.scenario))
+    fdi = fdi_of(args, scenario.fdi)
     if args.rate_hz is not None and not (math.isfinite(args.rate_hz)
                                          and 1.0 <= args.rate_hz <= 10000.0):
         print("quadftc controller: --rate-hz must be in [1, 10000]", file=sys.stderr)
@@ -451,7 +479,7 @@ def main(args) -> int:
     try:
         node = Px4Autopilot(scenario, args.law, args.preset, args.px4, args.state,
                             args.alt_source, args.rate_hz, quiet=args.quiet, tap=tap,
-                            record_internals=args.record_internals)
+                            record_internals=args.record_internals, fdi=fdi)
     except ValueError as e:
         print(f"quadftc controller: {e}", file=sys.stderr)
         return 2

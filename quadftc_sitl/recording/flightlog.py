@@ -49,7 +49,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk
 from mcap.stream_reader import get_chunk_data_stream
 
-from ..logrow import FlightLog
+from ..logrow import FDI_KEYS, SCALARS, FlightLog
 from .logtools import LogError, check
 from .topics import (
     FAULTS_TOPIC,
@@ -219,7 +219,7 @@ class _Rows:
                 if self.ts is None:
                     self.ts = np.zeros(self.cap)
                 self.ts[a:a + m] = v
-            elif key != "thrust" and v.ndim < 2:  # what tuple(r[key]) refused before
+            elif key not in SCALARS and v.ndim < 2:  # what tuple(r[key]) refused before
                 raise TypeError(f"{key!r} is a number, not a list")
             else:
                 self._column(key, v, a)
@@ -430,7 +430,7 @@ def _flightlog(rows: _Rows, faults: list[dict], dt: float, law: str, name: str, 
             else int(np.searchsorted(t, t_s - _TOL_S, "left"))
         losses[i:] = loss
 
-    keys = [k for k in row_keys if k not in INTERNALS_FIXED]
+    keys = [k for k in row_keys if k not in INTERNALS_FIXED and k not in FDI_KEYS]
     used = [*keys, "attitude", "reference", "error", "motors",
             *(k for k in ("torque", "thrust") if k in row_keys)]
     if len(rows.runs) > 1:  # rows with other keys: every kept row must have the log's keys
@@ -463,6 +463,8 @@ def _flightlog(rows: _Rows, faults: list[dict], dt: float, law: str, name: str, 
         log.extra["torque"] = col("torque")
     if "thrust" in row_keys:
         log.extra["thrust"] = col("thrust")
+    if "fdi_motor" in row_keys:   # a flight with the motor FDI (logrow.FDI_FIELDS)
+        log.extra["fdi"] = {k: col(k) for k in FDI_KEYS if k in row_keys}
     log.extra["fault_changes"] = [(t_s, list(loss)) for t_s, _, loss in changes]
     return log
 
