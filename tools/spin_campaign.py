@@ -18,13 +18,13 @@ import argparse
 import dataclasses
 import itertools
 import json
-import math
 import sys
 import time
 
 import numpy as np
 
 from quadftc_sitl.analysis.fdi_flight import GYRO_SIGMA_RAD_S, fly_fdi
+from quadftc_sitl.analysis.motor_loss import judge_motor_loss
 from quadftc_sitl.core.faults import Disturbance, FaultEvent, FaultSchedule
 from quadftc_sitl.scenario import load_scenario, resolve_scenario
 
@@ -34,29 +34,11 @@ DISTURBANCES = {"none": Disturbance(),
 
 
 def judge(f, scenario, onset, after):
+    """The flight judged as every motor-loss flight is (analysis/motor_loss.py)."""
     n = f.steps
-    t = f.t[:n]
-    ok_finite = n == scenario.steps and np.isfinite(f.attitude[:n]).all()
-    last = t >= onset + after - 2.0
-    phi, th = f.attitude[:n, 0], f.attitude[:n, 1]
-    tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(th), -1, 1)))
-    spin = np.linalg.norm(f.rates[:n], axis=1)
-    z_ref = scenario.reference.altitude_m
-    z0 = f.altitude[int(round(onset / scenario.dt_s))]
-    det = f.first_detection()
-    row = dict(
-        detect_s=None if det is None else round(det[0] - onset, 4),
-        isolated=None if det is None else det[1],
-        altitude_lost_m=round(float(z0 - f.altitude[int(round(onset / scenario.dt_s)):n].min()), 3),
-        tilt_max_last2s_deg=round(float(tilt[last].max()), 1) if last.any() else None,
-        alt_err_max_last2s_m=round(float(np.abs(f.altitude[:n][last] - z_ref).max()), 3)
-        if last.any() else None,
-        spin_end_rad_s=round(float(spin[-1]), 1),
-        finite=bool(ok_finite))
-    row["kept"] = bool(ok_finite and last.any() and row["tilt_max_last2s_deg"] <= 30
-                       and row["alt_err_max_last2s_m"] <= 1.0
-                       and spin[last].max() < math.radians(2000))
-    return row
+    return judge_motor_loss(f.t[:n], f.altitude[:n], f.attitude[:n], f.rates[:n],
+                            f.declared[:n], onset, scenario.reference.altitude_m,
+                            complete=n == scenario.steps)
 
 
 def main(argv=None) -> int:

@@ -376,9 +376,21 @@ def report(scenario, logs: dict, out_dir=None, json_path=None, stream=STDOUT, *,
             print(format_law_table(m), file=stream)
         print("\nside by side:", file=stream)
         print(format_summary(out["summary"]), file=stream, flush=True)
+    from .motor_loss import fdi_figure, format_rows, judge_log
+    z_ref = scenario.reference.altitude_m if scenario is not None else 10.0
+    fdi = {L: r for L, lg in logs.items() if (r := judge_log(lg, z_ref)) is not None}
+    if fdi:   # flights with the motor FDI (logrow.FDI_FIELDS): detection, altitude, spin
+        out["motor_loss"] = fdi
+        if stream is not None:
+            print(f"\nmotor FDI and supervisor (altitude reference {z_ref:g} m; kept: last 2 s"
+                  " tilt <= 30 deg, altitude within 1 m, spin < 2000 deg/s):", file=stream)
+            print(format_rows(fdi), file=stream, flush=True)
     if out_dir is not None and logs:
         out["figures"] = figures(logs, onsets, out_dir, name,
                                  {L: results[L]["outcome"] for L in results})
+        if fdi:
+            pre = f"{name}_" if name else ""
+            out["figures"].append(fdi_figure(logs, Path(out_dir) / f"{pre}fdi.png", name))
         if stream is not None:
             print("figures: " + ", ".join(out["figures"]), file=stream)
     if json_path is not None:
