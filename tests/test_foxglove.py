@@ -377,10 +377,9 @@ def test_vehicle_live(tmp_path):
 
 
 @pytest.mark.slow
-def test_layout_refers_to_what_a_recording_has(flight):
-    """docs/foxglove-layout.json: what ``recording.layout`` builds with the SDK's own layout
-    classes (``foxglove.layouts``), and every topic, field path and frame it names is in a
-    recording."""
+def layout_panels() -> list[dict]:
+    """The panels of docs/foxglove-layout.json (checked to be what ``recording.layout``
+    builds)."""
     from quadftc_sitl.recording.layout import layout_json
     text = (Path(__file__).parents[1] / "docs" / "foxglove-layout.json").read_text()
     assert text == layout_json(), "regenerate: python -m quadftc_sitl.recording.layout"
@@ -394,25 +393,53 @@ def test_layout_refers_to_what_a_recording_has(flight):
             for item in node["items"]:
                 walk(item["content"])
     walk(layout["content"])
-    kinds = sorted(p["panelType"] for p in panels)
-    assert kinds == ["Log", "Plot", "Plot", "Plot", "Plot", "ThreeDee"], kinds
-    with open(flight, "rb") as fh:
-        first = {}
+    return panels
+
+
+def first_messages(path) -> dict:
+    """topic -> its first message (JSON decoded; None for a raw channel)."""
+    first = {}
+    with open(path, "rb") as fh:
         for _, ch, m in make_reader(fh).iter_messages():
             first.setdefault(ch.topic, json.loads(m.data) if ch.message_encoding == "json"
                              else None)
+    return first
+
+
+def check_plot_paths(panels, first, fdi: bool) -> int:
+    """Every Plot series of the layout (the FDI's with ``fdi``, the others without) names a
+    number of a recorded message; returns how many were checked."""
+    from quadftc_sitl.logrow import FDI_KEYS
+    n = 0
+    for p in panels:
+        for series in p["config"].get("paths", []):
+            topic, _, path = series["value"].partition(".")
+            field, idx = re.fullmatch(r"(\w+)(?:\[(\d+)\])?", path).groups()
+            if (field in FDI_KEYS) != fdi:
+                continue
+            assert topic in first, series
+            v = first[topic][field]
+            assert isinstance(v if idx is None else v[int(idx)], float | int), series
+            n += 1
+    return n
+
+
+def test_layout_refers_to_what_a_recording_has(flight):
+    """docs/foxglove-layout.json: what ``recording.layout`` builds with the SDK's own layout
+    classes (``foxglove.layouts``), and every topic, field path and frame it names is in a
+    recording (the FDI's plot: in test_fdi_run.py, against a flight with the FDI)."""
+    panels = layout_panels()
+    kinds = sorted(p["panelType"] for p in panels)
+    assert kinds == ["Log", "Plot", "Plot", "Plot", "Plot", "Plot", "ThreeDee"], kinds
+    first = first_messages(flight)
     frames = {"world"} | {d for d in ("base_link", "reference")}
     with open(flight, "rb") as fh:
         tf_children = {json.loads(m.data)["child_frame_id"]
                        for *_, m in make_reader(fh).iter_messages(topics=["/tf"])}
     assert tf_children | {"world"} == frames
+    assert check_plot_paths(panels, first, fdi=False) == 17   # 6 + 3 + 4 + 4
     for p in panels:
         c = p["config"]
-        for series in c.get("paths", []):
-            topic, _, path = series["value"].partition(".")
-            field, idx = re.fullmatch(r"(\w+)\[(\d+)\]", path).groups()
-            assert topic in first, series
-            assert isinstance(first[topic][field][int(idx)], float | int), series
         for topic in c.get("topics", {}):
             assert topic in first, topic
         for key in c.get("transforms", {}):

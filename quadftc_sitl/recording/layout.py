@@ -6,7 +6,8 @@ layout classes (``foxglove.layouts``), so its panel types and settings are Foxgl
 A 3D panel following ``base_link`` (the vehicle with its rotors coloured by their loss, the
 reference attitude as a ghost, :mod:`.wellknown`), plots of roll/pitch/yaw against the
 reference, the errors, the motor commands and the fault state (``/controller/internals``,
-``/vehicle/faults``), and the Log panel on ``/log``.  ``tests/test_foxglove.py`` checks that the
+``/vehicle/faults``), the motor FDI's estimates and the supervisor's mode (the rows'
+``logrow.FDI_FIELDS``, in a flight with ``--fdi``), and the Log panel on ``/log``.  ``tests/test_foxglove.py`` checks that the
 file is what this builds and that every topic and field it names is in a recording.
 """
 from __future__ import annotations
@@ -32,7 +33,8 @@ def build():
             show_legend=True, legend_display="floating", show_x_axis_labels=True,
             show_y_axis_labels=True))
 
-    three_d = fl.ThreeDeePanel(title="vehicle (rotors: green healthy, red lost; ghost: reference)",
+    three_d = fl.ThreeDeePanel(title="vehicle (rotors: green healthy, red lost; magenta ring: "
+                                     "the FDI's failed motor; ghost: reference)",
                                config=fl.ThreeDeeConfig(
         follow_tf=BODY, fixed_frame=WORLD, follow_mode="follow-position",
         camera_state=fl.ThreeDeeCameraState(distance=2.5, perspective=True, phi=60,
@@ -51,6 +53,9 @@ def build():
                   [(f"{INTERNALS}.motors[{i}]", f"u{i + 1}") for i in range(4)])
     faults = plot("loss of effectiveness per motor",
                   [(f"{FAULTS}.loss[{i}]", f"motor {i + 1}") for i in range(4)])
+    fdi = plot("FDI: loss estimate per motor; supervisor mode (0 nominal, 1 realloc., 2 spin)",
+               [(f"{INTERNALS}.fdi_estimate[{i}]", f"motor {i + 1}") for i in range(4)]
+               + [(f"{INTERNALS}.fdi_mode", "mode")])
     log = fl.LogPanel(title="STATUSTEXT", config=fl.LogConfig(topic_to_render=LOG_TOPIC,
                                                               min_log_level=1))
 
@@ -61,7 +66,7 @@ def build():
     return fl.Layout(content=split(
         "row",
         (1.2, split("column", (3, three_d), (1, log))),
-        (1, split("column", (1, attitude), (1, errors), (1, motors), (1, faults)))))
+        (1, split("column", (1, attitude), (1, errors), (1, motors), (1, faults), (1, fdi)))))
 
 
 def layout_json() -> str:

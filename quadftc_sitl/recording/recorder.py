@@ -604,6 +604,12 @@ class FlightRecorder:
                 self._json_unlocked(topic, template.as_dict(values), log_time_ns, wall_time_ns)
             elif self._ok:
                 self._json_payload_unlocked(topic, payload, log_time_ns, wall_time_ns, None)
+            if self.view is not None and self._ok:   # the FDI's decision into the 3D scene
+                self._wall_ns = wall_time_ns or 0
+                try:
+                    self.view.row(template, values, log_time_ns)
+                except Exception as exc:
+                    self._internal_error(exc)
 
     def json_bytes(self, topic: str, payload: bytes, log_time_ns: int,
                    wall_time_ns: int | None = None) -> None:

@@ -13,7 +13,9 @@ controller send nothing extra:
 ``/vehicle/scene`` (``foxglove.SceneUpdate``)
     entity ``vehicle`` in ``base_link``: a body, four arms and four rotors at their positions
     from the vehicle file, each rotor coloured by its current loss (green healthy, red dead,
-    in between mixed); entity ``reference`` in ``reference``: the same outline as a ghost.
+    in between mixed); the motor the FDI declared failed (the controller's rows, ``fdi_motor``
+    of ``logrow.FDI_FIELDS``) ringed in magenta under a text naming it and the supervisor's mode;
+    entity ``reference`` in ``reference``: the same outline as a ghost.
     Frame-locked, so they follow the transforms; sent on every change of a loss and re-sent at
     :data:`SCENE_HZ` (a client that connects late, or a seek, finds a recent one).
 ``/log`` (``foxglove.Log``)
@@ -128,7 +130,13 @@ _ENTITY = _obj("foxglove.SceneEntity", {
         "color": _color("Color")}), "Cylinder primitives"),
     "lines": _array(_PRIMITIVE, "Line primitives"),
     "triangles": _array(_PRIMITIVE, "Triangle list primitives"),
-    "texts": _array(_PRIMITIVE, "Text primitives"),
+    "texts": _array(_obj("foxglove.TextPrimitive", {
+        "pose": _pose("Position of the center of the text box and its orientation"),
+        "billboard": {"type": "boolean", "description": "Always face the camera"},
+        "font_size": _num("Font size (height of one line of text)"),
+        "scale_invariant": {"type": "boolean", "description": "font_size in pixels"},
+        "color": _color("Color of the text"), "text": {"type": "string", "description": "Text"}}),
+        "Text primitives"),
     "models": _array(_PRIMITIVE, "Model primitives"),
 }, "A visual element in a 3D scene")
 
@@ -226,6 +234,7 @@ class SceneView:
         self.next_view = 0
         self.next_scene = 0
         self.loss = [0.0] * len(self.motors)
+        self.fdi = (0, 0)   # (motor declared failed, 0 none; supervisor mode 0/1/2)
         self.position = (0.0, 0.0, 0.0)
         self.attitude = _IDENTITY
         self.reference: tuple | None = None
@@ -283,6 +292,16 @@ class SceneView:
             return
         if loss != self.loss:
             self.loss = loss
+            self._scene(max(ns, self.last_ns))
+
+    def set_fdi(self, motor, mode, ns: int) -> None:
+        """The FDI's decision and the supervisor's mode, from the controller's row."""
+        try:
+            fdi = (int(motor), int(mode))
+        except (TypeError, ValueError, OverflowError):
+            return
+        if fdi != self.fdi and 0 <= fdi[0] <= len(self.motors):
+            self.fdi = fdi
             self._scene(max(ns, self.last_ns))
 
     def statustext(self, ns: int, severity: int, text: str, chunk_id: int = 0,
@@ -351,10 +370,27 @@ class SceneView:
                               "bottom_scale": 1.0, "top_scale": 1.0, "color": color})
         meta = [] if ghost else [{"key": f"motor{i + 1}_loss", "value": f"{x:g}"}
                                  for i, x in enumerate(self.loss)]
+        texts = []
+        m, mode = self.fdi
+        if m and not ghost:   # the FDI's failed motor: a magenta ring round it, a label above
+            x, y = self.motors[m - 1]
+            cylinders.append({"pose": {"position": _v(x, y, 0.04 * self.arm_m),
+                                       "orientation": _q(_IDENTITY)},
+                              "size": _v(2.6 * rr, 2.6 * rr, 0.01 * self.arm_m),
+                              "bottom_scale": 1.0, "top_scale": 1.0,
+                              "color": {"r": 1.0, "g": 0.0, "b": 1.0, "a": 0.6}})
+            label = f"FDI: motor {m} failed" + {1: ", reallocated", 2: ", relaxed hover"}.get(
+                mode, "")
+            texts.append({"pose": {"position": _v(x, y, 0.5 * self.arm_m),
+                                   "orientation": _q(_IDENTITY)},
+                          "billboard": True, "font_size": 14.0, "scale_invariant": True,
+                          "color": {"r": 1.0, "g": 0.0, "b": 1.0, "a": 1.0}, "text": label})
+            meta += [{"key": "fdi_motor", "value": str(m)}, {"key": "fdi_mode", "value":
+                                                             str(mode)}]
         return {"timestamp": _stamp(ns), "frame_id": frame, "id": eid,
                 "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": True, "metadata": meta,
                 "arrows": [], "cubes": cubes, "spheres": [], "cylinders": cylinders,
-                "lines": [], "triangles": [], "texts": [], "models": []}
+                "lines": [], "triangles": [], "texts": texts, "models": []}
 
     def _scene(self, ns: int) -> None:
         ents = [self.entity("vehicle", BODY, ns, ghost=False)]
@@ -389,6 +425,25 @@ class FrameWatch:
                       ("sim", "rx"): {ATTITUDE_TARGET_ID: target},
                       ("gcs", "tx"): {STATUSTEXT_ID: text},
                       ("cmd", "tx"): {STATUSTEXT_ID: text}}
+
+    def row(self, template, values: tuple, ns: int) -> None:
+        """A controller row (``JsonRow`` layout, flat values): the FDI's decision, if it has
+        one (the indices of ``fdi_motor`` and ``fdi_mode`` found once per layout)."""
+        if template is not self._row_template:
+            self._row_template, self._row_at = template, None
+            at, i = {}, 0
+            for key, n in template.layout:
+                at[key] = i
+                i += 1 if n is None else n
+            if "fdi_motor" in at and "fdi_mode" in at:
+                self._row_at = (at["fdi_motor"], at["fdi_mode"])
+        if self._row_at is not None:
+            a, b = self._row_at
+            if (values[a], values[b]) != self.view.fdi:
+                self.view.set_fdi(values[a], values[b], ns)
+
+    _row_template = None
+    _row_at = None
 
     def faults(self, obj: dict, ns: int) -> None:
         loss = obj.get("loss") if isinstance(obj, dict) else None
