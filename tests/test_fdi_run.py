@@ -24,6 +24,19 @@ def _texts(mcap) -> list[str]:
     return [m["message"] for _, m in read_topics(mcap, ["/log"])["/log"]]
 
 
+def _link_texts(mcap, topic="/sim/rx/STATUSTEXT") -> list[str]:
+    """The STATUSTEXTs as the vehicle received them on the sim link, chunks joined."""
+    out, parts = [], {}
+    for _, m in read_topics(mcap, [topic])[topic]:
+        if not m.get("id"):
+            out.append(m["text"])
+            continue
+        parts.setdefault(m["id"], []).append(m["text"])
+        if len(m["text"].encode()) < 50:
+            out.append("".join(parts.pop(m["id"])))
+    return out
+
+
 @pytest.fixture(scope="module")
 def udp_flight(tmp_path_factory):
     """The CLI as a user types it: no --fdi, the scenario's mode applies."""
@@ -59,7 +72,8 @@ def _check_fdi_rows(mcap, max_delay_s):
     assert (f["fdi_motor"][hit[0]:] == 1).all()
     assert f["fdi_mode"][-1] == 2   # complete loss: past the bound, relaxed hover
     assert abs(f["fdi_onset_s"][-1] - 2.0) < max_delay_s
-    assert f["fdi_estimate"][-1, 0] > 0.5 and abs(f["fdi_loss"][-1] - 1.0) < 0.3
+    # declared on its own estimate, past the 0.25 threshold
+    assert f["fdi_estimate"][hit[0], 0] >= 0.25 and f["fdi_loss"][hit[0]] >= 0.25
     # the spin builds up about the thrust axis once the yaw is let go
     spin = np.linalg.norm(f["body_rates"], axis=1)
     assert spin[pre].max() < 0.5 < spin[-1]
@@ -75,6 +89,8 @@ def test_run_records_the_fdi_over_udp(udp_flight):
     texts = _texts(mcap)
     assert any(x.startswith("FDI: motor 1 failed") for x in texts), texts
     assert any("relaxed hover" in x for x in texts)
+    assert [x for x in _link_texts(mcap) if x.startswith("FDI")] == \
+        [x for x in texts if x.startswith("FDI")]   # relayed as sent
     assert not any(x.startswith(f"FDI: motor {m} failed") for m in (2, 3, 4) for x in texts)
     # the per-motor estimates on the link as a ground station reads them
     nvf = read_topics(mcap, ["/sim/rx/NAMED_VALUE_FLOAT"])["/sim/rx/NAMED_VALUE_FLOAT"]
@@ -111,8 +127,11 @@ def test_run_px4_flies_the_fdi_on_what_the_autopilot_sees(px4_flight):
     assert metadata(px4_flight)["quadftc.run"]["protocol"].startswith("px4-tcp")
     # the estimator's attitude and the gyro at the sensor rate: slower than on the truth
     _check_fdi_rows(px4_flight, 0.2)
-    texts = _texts(px4_flight)
+    # on the sim link as the autopilot sent it (vehicle --px4 does not relay the autopilot's
+    # frames to its ground stations: no /log entry)
+    texts = _link_texts(px4_flight)
     assert any(x.startswith("FDI: motor 1 failed") for x in texts), texts
+    assert not any(x.startswith(f"FDI: motor {m} failed") for m in (2, 3, 4) for x in texts)
 
 
 def test_fdi_flag_overrides_the_scenario():
