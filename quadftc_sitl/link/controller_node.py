@@ -294,6 +294,8 @@ class ControllerNode(NodeBase):
         self._stale_run = 0
         self.restarts += 1
         self.fc.reset()
+        if self.fdi is not None:
+            self.fdi.reset()
         self.fc.reference = self.scenario.reference
         self.cache_time = self.cache_controls = None
         self.statustext(M.MAV_SEVERITY_NOTICE, f"new flight from the vehicle (t={tu * 1e-6:.3f}"

@@ -27,13 +27,17 @@ class FdiShell:
     def __init__(self, vehicle, dt: float, mode: str, say):
         """``mode``: watch or supervise; ``say(severity, text)``: a STATUSTEXT out."""
         from ..controllers.spin import Supervisor
-        self.v, self.say = vehicle, say
+        self.v, self.say, self.dt, self.mode = vehicle, say, dt, mode
         self.speed = vehicle.command_map == "speed"
         self.sup = Supervisor(vehicle, dt, act=mode == "supervise")
         self.u_prev = [vehicle.hover_u] * len(vehicle.motors)
         self.seen = ((0.0, 0.0, 0.0), 0.0)   # the FDI's last body rates and altitude
         self.last_mode = 0
         self.next_report = 0.0
+
+    def reset(self) -> None:
+        """A new flight: nothing declared, the observers from rest."""
+        self.__init__(self.v, self.dt, self.mode, self.say)
 
     @property
     def degraded(self) -> bool:
