@@ -4,7 +4,7 @@ the autopilot on its estimator and the gyro), and in process (``fly_fdi``), each
 FDI and the supervisor (issue 18; docs/results.md, "Motor loss").
 
     nice -n 10 python tools/fdi_mavlink.py [--after 6] [--motors 1 2 3 4] [--out DIR]
-                                           [--json out.json]
+                                           [--json out.json] [--px4-alt-source truth|baro]
 
 The scenario is ``motor_loss_hover`` (px4_sih_spin, rigid body, rotor lag 50 ms, onset 2 s),
 its fault moved to each motor, flown ``--after`` s past the onset; NN-ANFTSMC ``paper``. The
@@ -12,6 +12,8 @@ MAVLink flights are judged from their recordings alone (``FlightLog.extra["fdi"]
 FDI fields), the in-process ones from ``fly_fdi``'s arrays, by the same
 ``analysis.motor_loss.judge_motor_loss``. In process: with the gyro noise of the spin campaign
 (0.0003 rad/s/√Hz at 1 kHz) and without (the UDP link carries the truth state, no noise).
+``--px4-alt-source SRC``: only the ``--px4`` flights, the autopilot's altitude and climb rate
+from SRC (its ``--alt-source``; default auto: the barometer's altitude, the GPS's climb rate).
 """
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ from pathlib import Path
 
 from quadftc_sitl.analysis.fdi_flight import GYRO_SIGMA_RAD_S, fly_fdi
 from quadftc_sitl.analysis.motor_loss import judge_log, judge_motor_loss
-from quadftc_sitl.app.run import run_flights
+from quadftc_sitl.app.run import Flight, run_flights
 from quadftc_sitl.scenario import load_scenario, resolve_scenario
 
 LAW, PRESET = "nn_anftsmc", "paper"
@@ -53,7 +55,12 @@ def main(argv=None) -> int:
     ap.add_argument("--motors", type=int, nargs="+", default=[1, 2, 3, 4])
     ap.add_argument("--out", default=None, help="where the MCAPs go (default: a temporary dir)")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--px4-alt-source", default=None, choices=("baro", "gps", "truth"))
     a = ap.parse_args(argv)
+    ways = (("udp", None), ("px4", "estimate"))
+    if a.px4_alt_source:
+        Flight.controller_args = ("--alt-source", a.px4_alt_source)
+        ways = ((f"px4, --alt-source {a.px4_alt_source}", "estimate"),)
     rows = []
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
@@ -62,7 +69,7 @@ def main(argv=None) -> int:
             path = scenario_for(motor, a.after, tmp)
             sc = load_scenario(path)
             onset, z_ref = sc.faults.onsets()[0], sc.reference.altitude_m
-            for how, px4 in (("udp", None), ("px4", "estimate")):
+            for how, px4 in ways:
                 t0 = time.time()
                 r = run_flights(str(path), [LAW], PRESET, out=str(out / how), gcs="none",
                                 quiet=True, progress=False, report=False, px4=px4,
@@ -72,7 +79,7 @@ def main(argv=None) -> int:
                                  mcap=r["results"][LAW]["mcap"], **row))   # row: its motor
                 print(json.dumps(rows[-1]), flush=True)
             for how, noise in (("in process, gyro noise", GYRO_SIGMA_RAD_S),
-                               ("in process, no noise", 0.0)):
+                               ("in process, no noise", 0.0)) if not a.px4_alt_source else ():
                 t0 = time.time()
                 f = fly_fdi(sc, LAW, PRESET, gyro_noise_rad_s=noise, seed=motor, supervise=True)
                 n = f.steps

@@ -221,6 +221,8 @@ class Flight:
     inline = False
     keep_spool = False
     spin_by_process = None   # lockstep busy-poll per process, µs (default: spin_us for both)
+    controller_args: tuple = ()   # more flags for the controller (tools/fdi_mavlink.py: --px4's
+    # --alt-source)
 
     def __init__(self, scenario_path: Path, scenario, law: str, preset: str, out: Path,
                  realtime: bool = False, speed: float = 1.0, gcs: str = "none",
@@ -336,7 +338,8 @@ class Flight:
                                    "--scenario", str(self.scenario_path), *sim,
                                    *self.spin_of["controller"],
                                    *self.record_flags["controller"],
-                                   *(["--fdi", self.fdi] if self.fdi is not None else [])])
+                                   *(["--fdi", self.fdi] if self.fdi is not None else []),
+                                   *self.controller_args])
 
     def fly(self) -> Path:
         self.procs, self.socks, self.collectors = {}, {}, []
