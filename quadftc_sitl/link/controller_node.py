@@ -9,9 +9,10 @@ the law again, which keeps lockstep deterministic. It is its own MAVLink compone
 with its own parameter list, its gains; it talks only on the sim link and the vehicle forwards
 its frames to and from the ground stations like a MAVLink router (``relay.py``).
 
-``--fdi watch|supervise`` (controllers/spin.py ``Supervisor``, docs/fdi.md): the motor FDI runs
-on every state; a detection or a clearing is a STATUSTEXT (CRITICAL / NOTICE), each motor's loss
-estimate a NAMED_VALUE_FLOAT ``fdi_m1`` .. ``fdi_m4`` at 1 Hz wall, and the HEARTBEAT says
+``--fdi watch|supervise`` or the scenario's ``[fdi] mode`` (``fdi_shell.py``, around
+controllers/spin.py ``Supervisor``, docs/fdi.md): the motor FDI runs on every state; a
+detection or a clearing is a STATUSTEXT (CRITICAL / NOTICE), each motor's loss estimate a
+NAMED_VALUE_FLOAT ``fdi_m1`` .. ``fdi_m4`` at 1 Hz wall, and the HEARTBEAT says
 MAV_STATE_EMERGENCY while a motor is declared failed (the vehicle's own HEARTBEAT follows it);
 with ``supervise`` the degraded modes replace the law's commands (reallocation, relaxed hover).
 """

@@ -48,12 +48,19 @@ law; a source that appears later arms it then (said too).
 A frame with a non-finite or missing value is not answered with a NaN: the law is not
 stepped and the last command goes out again (counted).
 
+``--fdi watch|supervise`` (or the scenario's ``[fdi] mode``): the motor FDI and the supervisor
+of the UDP controller (``fdi_shell.py``, one shell) on what the autopilot sees: the attitude the
+law flies on, the gyro's body rates, the altitude and climb rate above, at the frame rate; its
+STATUSTEXT and NAMED_VALUE_FLOAT ``fdi_m1..4`` go to the simulator, and the HEARTBEAT says
+MAV_STATE_EMERGENCY while a motor is declared failed.
+
 Recorded (``--record-fd``, as ``quadftc run --px4`` starts it): the same per-step row to
 ``/controller/internals`` as the UDP controller's (``logrow.row_schema``), with
 ``attitude`` and ``error`` the *true* attitude (HIL_STATE_QUATERNION, asked for every frame when
 recording) and its error against the reference, so a report measures the vehicle, not the
 filter; what the law flew on is the row's extra field ``estimate`` (equal to ``attitude`` with
-``--state truth``).
+``--state truth``); with the FDI the rows' ``logrow.FDI_FIELDS`` too, their ``altitude_m`` the
+truth's.
 """
 from __future__ import annotations
 
