@@ -85,7 +85,7 @@ def surface(g, k, x1, x2, xd, xd_dot):
     s = z1 + l1 * sig(z1, a) + l2 * sig(z2, r)
     m = z1d + l1 * a * (az1 ** (a - 1)) * z1d
     h = l2 * r * az2 ** (r - 1)
-    h_div = l2 * r * (az2 if az2 > g.z2_floor else g.z2_floor) ** (r - 1)
+    h_div = h if az2 > g.z2_floor else l2 * r * g.z2_floor ** (r - 1)
     return z1, z2, z1d, s, m, h, m / h_div
 
 
@@ -123,18 +123,19 @@ def nn_anftsmc_step(g, model, dt, lim, st, obs, ref, tau):
                                            ref[3 + k])
         w0 = W + k * n
         eta = st[ETA + k]
+        hs = h * s
+        a = dt * g.mu1 * hs
+        # one pass over the nodes: ŴᵀV with the weights before this step, then Ŵ += a V
+        # (each v_j computed once; the same arithmetic as two passes, bit for bit)
         wv = 0.0
         for j in range(n):
             c = g.centres[j]
-            wv += st[w0 + j] * math.exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * g.inv2s2)
+            v = math.exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * g.inv2s2)
+            wv += st[w0 + j] * v
+            st[w0 + j] += a * v
         phi = mh + wv + eta * switch(s, g.boundary) - ref[6 + k] + g.c1 * z1d
         hh = st[H_HAT + k]
         tau[k] = -hh * phi
-        hs = h * s
-        a = dt * g.mu1 * hs
-        for j in range(n):
-            c = g.centres[j]
-            st[w0 + j] += a * math.exp(-((z1 - c) ** 2 + (z2 - c) ** 2) * g.inv2s2)
         hh += dt * g.mu2 * hs * phi
         # projection of ĥ (docs/derivations.md, "Projection of ĥ")
         lo, hi = g.h_min_ratio * model.inertia[k], g.h_max_ratio * model.inertia[k]
