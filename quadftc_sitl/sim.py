@@ -38,7 +38,7 @@ def ensure_compiled() -> None:
     from .core import plant, reference, wire
     sentinels = [plant.plant_step, plant.encode_plant_into, wire.decode_state_into,
                  wire.euler_rates_into,
-                 wire.encode_motors_into, wire.decode_motors_into, reference.reference_into,
+                 wire.encode_controls_into, wire.decode_controls_into, reference.reference_into,
                  flight.flight_output]
     for cls in LAWS.values():
         sentinels += [cls.step, cls.internals_into, cls.fly]
@@ -156,9 +156,7 @@ def simulate(scenario: Scenario, law: str, preset: str = "tuned", steps: int | N
     n = scenario.steps if steps is None else max(0, min(steps, scenario.steps))
     lw = fc.law
     out = flight_arrays(n, len(lw.INTERNALS))
-    # the compiled loop maps commands linearly in thrust; a rotor-speed map (Gazebo's) flies
-    # the same steps through the Python wrappers
-    if lw.compiled and scenario.vehicle.command_map != "speed":
+    if lw.compiled:
         args = ((lw.g, lw.model, lw.dt, lw.torque_limit, lw.state),
                 (fc.const, fc.ref_offsets, fc.ref_sines, fc.lead), (plant.const, plant.arrays),
                 _events(scenario))

@@ -3,6 +3,7 @@ process (the compiled whole-flight loop equals the per-step functions the two SI
 call, to the bit), over the lockstep UDP link between real processes (equal to the in-process
 flight to the bit), and its wire state is the true quaternion and body rates in NED/FRD."""
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,9 @@ from quadftc_sitl.scenario import DEFAULT_SCENARIO, load_scenario
 from quadftc_sitl.vehicle_file import DEFAULT_VEHICLE, load_vehicle
 
 
+ROOT = Path(__file__).resolve().parents[1]
+
+
 def _rigid(sc):
     return replace(sc, vehicle=replace(sc.vehicle, plant_model="rigid_body"))
 
@@ -26,8 +30,31 @@ def _rigid(sc):
 def test_compiled_loop_equals_the_link_steps(law):
     sc = _rigid(load_scenario(DEFAULT_SCENARIO))
     n = 1500
-    log = sim.simulate(sc, law, steps=n)
-    fc = sim._build_controller(sc, law, "tuned")
+    log = _assert_compiled_equals_steps(sc, law, "tuned", n)
+    # it holds the attitude as on Eq. 8 (scenario 2's reference, 1.5 s), and is another plant
+    paper = sim.simulate(load_scenario(DEFAULT_SCENARIO), law, steps=n)
+    assert np.max(np.abs(log.error[500:])) < 0.01
+    assert 1e-7 < np.max(np.abs(log.attitude - paper.attitude)) < 0.01
+
+
+@pytest.mark.parametrize("law", ["nn_anftsmc", "smc"])
+def test_compiled_loop_flies_the_rotor_speed_map(law):
+    """Gazebo's Iris (``command = "speed"``: the motor channel is rotor speed, u = ω², with
+    spin-up/down lag and the lag compensator) in the compiled loop equals the per-step
+    functions the SITL processes call, to the bit (it used to fly the slow Python loop)."""
+    sc = replace(load_scenario(DEFAULT_SCENARIO),
+                 vehicle=load_vehicle(ROOT / "vehicles" / "gazebo_iris.toml"))
+    assert sc.vehicle.command_map == "speed"
+    log = _assert_compiled_equals_steps(sc, law, "tuned_iris", 1500)
+    assert np.max(np.abs(log.error[500:])) < 0.01
+    lo, hi = sc.vehicle.u_min, sc.vehicle.u_max
+    assert np.all((log.motors >= lo) & (log.motors <= hi))
+    assert np.ptp(log.motors) > 0.01 * (hi - lo)     # the motors are commanded, not held
+
+
+def _assert_compiled_equals_steps(sc, law, preset, n):
+    log = sim.simulate(sc, law, preset, steps=n)
+    fc = sim._build_controller(sc, law, preset)
     plant = sim._build_plant(sc)
     out = flight_arrays(n, len(fc.law.INTERNALS))
     assert sim._python_loop(sc, fc, plant, n, out, None) == n
@@ -35,10 +62,7 @@ def test_compiled_loop_equals_the_link_steps(law):
     assert np.array_equal(log.motors, out.motors[:n])
     for i, k in enumerate(fc.law.INTERNALS):
         assert np.array_equal(log.internals[k], out.internals[:n, i]), k
-    # it holds the attitude as on Eq. 8 (scenario 2's reference, 1.5 s), and is another plant
-    paper = sim.simulate(load_scenario(DEFAULT_SCENARIO), law, steps=n)
-    assert np.max(np.abs(log.error[500:])) < 0.01
-    assert 1e-7 < np.max(np.abs(log.attitude - paper.attitude)) < 0.01
+    return log
 
 
 def test_wire_carries_true_quaternion_and_body_rates():

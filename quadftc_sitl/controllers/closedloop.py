@@ -7,8 +7,9 @@ functions in the same order (so a flight in process equals one over MAVLink to t
      HIL_STATE_QUATERNION carries);
   3. controller: ``decode_state_into`` (and ``euler_rates_into`` if the vehicle's rates are
      body rates: the rigid-body plant), ``reference_into``, the law's ``step``, ``flight_output``,
-     ``encode_motors_into`` (what HIL_ACTUATOR_CONTROLS carries);
-  4. vehicle: ``decode_motors_into`` (a refused command holds the last good one) and
+     ``encode_controls_into`` (what HIL_ACTUATOR_CONTROLS carries: thrust, or rotor speed
+     for a vehicle with ``command = "speed"``);
+  4. vehicle: ``decode_controls_into`` (a refused command holds the last good one) and
      ``plant_step``.
 Each law module has a three-line ``*_fly`` that calls :func:`closed_loop` with its own step (so
 numba compiles and caches one loop per law). ``quadftc_sitl/sim.py`` builds the arguments.
@@ -24,8 +25,8 @@ from ..core.jit import njit
 from ..core.plant import encode_plant_into, plant_step, time_usec_of
 from ..core.reference import reference_into
 from ..core.wire import (F_PITCHSPEED, F_QW, F_QX, F_QY, F_QZ, F_ROLLSPEED, F_YAWSPEED, I_ALT,
-                         I_VZ, N_CONTROLS, N_OBS, O_PHI, decode_motors_into,
-                         decode_state_into, encode_motors_into, euler_rates_into)
+                         I_VZ, N_CONTROLS, N_OBS, O_PHI, decode_controls_into,
+                         decode_state_into, encode_controls_into, euler_rates_into)
 from .flight import flight_output, lag_compensate_into
 
 # counters of a flight
@@ -68,6 +69,7 @@ def closed_loop(law_step, law_internals, law, ctl, plant, events, k0, k1, out):
     err = np.empty(3)
     controls = np.empty(N_CONTROLS)
     u_wire = np.empty(4)
+    u_speed = np.empty(4)
     ei = out.counters[C_NEXT_EVENT]
     for k in range(k0, k1):
         t = k * pc.dt
@@ -91,11 +93,11 @@ def closed_loop(law_step, law_internals, law, ctl, plant, events, k0, k1, out):
         law_step(g, model, dt_law, lim, st, obs, ref, tau)
         lag_compensate_into(cc.lead, tau, lead)
         ut = flight_output(cc, obs, ref, tau, wrench, u, err)
-        encode_motors_into(u, cc.u_min, cc.u_max, controls)
+        encode_controls_into(u, cc.u_min, cc.u_max, cc.speed, u_speed, controls)
         # vehicle: HIL_ACTUATOR_CONTROLS, one step of the plant
         for i in range(4):
             out.losses[k, i] = pa.loss[i]
-        if decode_motors_into(controls, 4, pc.u_min, pc.u_max, u_wire):
+        if decode_controls_into(controls, 4, pc.u_min, pc.u_max, pc.speed, u_wire):
             for i in range(4):
                 pa.last_u[i] = u_wire[i]
         else:

@@ -61,6 +61,8 @@ class ControllerConst(NamedTuple):
     # paper's Euler-angle rates from them (core.wire.euler_rates_into) before the law sees it
     body_rates: bool
     lead: "LeadLag"
+    # the vehicle's motor channels carry rotor speed, not thrust (``command = "speed"``)
+    speed: bool
 
 
 class LeadLag(NamedTuple):
@@ -172,7 +174,8 @@ class FlightController:
                                      float(ref.altitude_m), v.plant_model == "rigid_body",
                                      LeadLag.of(sum(v.rotor_time_constants_s()) / 2.0,
                                                 v.lag_lead_ratio, self.law.dt,
-                                                self.law.torque_limit))
+                                                self.law.torque_limit),
+                                     v.command_map == "speed")
 
     def reset(self) -> None:
         self.law.reset()

@@ -41,6 +41,7 @@ class PlantConst(NamedTuple):
     lag: "RotorLag"
     model: int                  # PAPER (Eq. 8) or RIGID_BODY
     rigid: RigidConst
+    speed: bool                 # motor channels carry rotor speed (``command = "speed"``)
 
 
 class PlantArrays(NamedTuple):
@@ -164,7 +165,8 @@ class Plant:
         self.const = PlantConst(self.params, self.mixer.A, self.mixer.u_min, self.mixer.u_max,
                                 self.dt, self.disturbance.const(),
                                 RotorLag.of(vehicle.rotor_time_constant_s, self.dt),
-                                self.model, RigidConst.of(vehicle, self.dt))
+                                self.model, RigidConst.of(vehicle, self.dt),
+                                vehicle.command_map == "speed")
         self.faults = FaultState(len(vehicle.motors))
         n = len(vehicle.motors)
         x = np.zeros(N_STATE)

@@ -321,15 +321,44 @@ def decode_motors_into(c, n, u_min, u_max, u):
     return True
 
 
+@njit
+def encode_controls_into(u, u_min, u_max, speed, scratch, c):
+    """:func:`encode_motors_into` of the motor commands ``u``; with ``speed`` (the vehicle's
+    ``command = "speed"``, Gazebo's motor model) of their rotor speeds √u against √u_min, √u_max
+    instead (``scratch``: ``u``'s size). What :func:`encode_motors` and the in-process flight
+    loop both send."""
+    if not speed:
+        encode_motors_into(u, u_min, u_max, c)
+        return
+    for k in range(u.shape[0]):
+        v = u[k]
+        scratch[k] = math.sqrt(v) if v > 0.0 else 0.0   # (a NaN command encodes as 0 either way)
+    encode_motors_into(scratch, math.sqrt(u_min), math.sqrt(u_max), c)
+
+
+@njit
+def decode_controls_into(c, n, u_min, u_max, speed, u):
+    """:func:`decode_motors_into`; with ``speed`` the inverse of :func:`encode_controls_into`'s
+    speed map (u = ω², ω linear in the control between √u_min and √u_max)."""
+    if not speed:
+        return decode_motors_into(c, n, u_min, u_max, u)
+    if not decode_motors_into(c, n, math.sqrt(u_min), math.sqrt(u_max), u):
+        return False
+    for k in range(n):
+        u[k] = u[k] * u[k]
+    return True
+
+
 # the shells below call the compiled functions through their entry points (core/jit.py: Fast)
 _encode_state = Fast(encode_state_into, lambda: (np.zeros(12), 0.0, np.zeros(7),
                                                  np.zeros(7, dtype=np.int64)))
 _decode_state = Fast(decode_state_into, lambda: (0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0,
                                                  np.zeros(N_OBS)))
 _euler_rates = Fast(euler_rates_into, lambda: (np.zeros(N_OBS),))
-_encode_motors = Fast(encode_motors_into, lambda: (np.zeros(4), 0.0, 1.0, np.zeros(N_CONTROLS)))
-_decode_motors = Fast(decode_motors_into, lambda: (np.zeros(N_CONTROLS), 4, 0.0, 1.0,
-                                                   np.zeros(4)))
+_encode_controls = Fast(encode_controls_into, lambda: (np.zeros(4), 0.0, 1.0, False,
+                                                       np.zeros(4), np.zeros(N_CONTROLS)))
+_decode_controls = Fast(decode_controls_into, lambda: (np.zeros(N_CONTROLS), 4, 0.0, 1.0, False,
+                                                       np.zeros(4)))
 
 
 def encode_state(time_usec: int, s, specific_force_z_m_s2: float = 0.0) -> HilState:
@@ -397,10 +426,7 @@ def encode_motors(u, u_min: float, u_max: float, speed: bool = False) -> tuple[f
     """
     c = np.empty(N_CONTROLS)
     u = np.ascontiguousarray(u, dtype=np.float64)
-    if speed:
-        _encode_motors(np.sqrt(np.maximum(u, 0.0)), math.sqrt(u_min), math.sqrt(u_max), c)
-    else:
-        _encode_motors(u, float(u_min), float(u_max), c)
+    _encode_controls(u, float(u_min), float(u_max), bool(speed), np.empty(u.shape[0]), c)
     return tuple(c.tolist())
 
 
@@ -418,11 +444,7 @@ def decode_motors(controls, u_min: float, u_max: float, n: int = 4,
     if c.ndim != 1 or c.shape[0] < n:
         return None
     u = np.empty(n)
-    if speed:
-        if not _decode_motors(c, int(n), math.sqrt(u_min), math.sqrt(u_max), u):
-            return None
-        return tuple((u * u).tolist())
-    if not _decode_motors(c, int(n), float(u_min), float(u_max), u):
+    if not _decode_controls(c, int(n), float(u_min), float(u_max), bool(speed), u):
         return None
     return tuple(u.tolist())
 
