@@ -89,6 +89,8 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
         assert 0 < rb["compiled"][k]["median_us"] <= rb["compiled"][k]["p99_us"]
         assert 0 < rb["shell"][k]["median_us"] <= rb["shell"][k]["p99_us"]
         assert rb["flight"][k]["real_time_factor"] > 0
+    for k in ("px4_sih_quadx", "gazebo_iris"):   # the PX4 airframes as published, beside them
+        assert rb["flight"][k]["real_time_factor"] > 0
     # the table has every row and the verdict column
     for label in ("1 raw UDP round trip, spinning", "2 lockstep SITL + MCAP",
                   "3 lockstep SITL, no MCAP", "recording cost", "4 in-process",
@@ -98,5 +100,7 @@ def test_bench_quick_produces_every_figure(root, tmp_path):
                   "NUMBA_DISABLE_JIT=1", "10 + well-known channels", "10 + --live, one client",
                   "11 campaign, local pool", "11 campaign, Dask", "11 chunk overhead, dask",
                   "12 PX4 sensor frame", "13 plant step, compiled: rigid body",
-                  "13 in-process flight on the rigid body", "met?"):
+                  "13 in-process flight on the rigid body",
+                  "13 in-process flight: px4_sih_quadx as published",
+                  "13 in-process flight: gazebo_iris as published", "met?"):
         assert label in p.stdout, label

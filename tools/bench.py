@@ -61,7 +61,10 @@ plain Python) beside 4 and 5 too.
     in the same run, on the paper vehicle (scenario2): the compiled plant step of each
     (``plant_step`` from a compiled loop, batches of 100, the two alternated, median), target
     rigid <= 2x Eq. 8's; ``Plant.step`` through the shell; and whole in-process flights of
-    scenario2 (100 s, NN-ANFTSMC) on each plant, target >= 500x real time on the rigid body.
+    scenario2 (100 s, NN-ANFTSMC) on each plant, target >= 500x real time on the rigid body;
+    beside them the same flight on PX4's SIH and Gazebo's Iris files as published (rigid body,
+    rotor lag, the lag compensator; presets tuned_sih / tuned_iris; the law on the truth at
+    1 kHz), same target.
 """
 from __future__ import annotations
 
@@ -269,6 +272,7 @@ def rigid_body_figures(n: int, seconds_sim: float, rounds: int = 5,
 
     from quadftc_sitl.core.plant import plant_step
     from quadftc_sitl.sim import build_plant, simulate
+    from quadftc_sitl.vehicle_file import load_vehicle
 
     @njit
     def plant_batch(c, a, k0, k1):
@@ -306,19 +310,30 @@ def rigid_body_figures(n: int, seconds_sim: float, rounds: int = 5,
                                  "p99_us": a[int(len(a) * 0.99)] / 1e3}
         out["shell"][name] = {"median_us": b[len(b) // 2] / 1e3,
                               "p99_us": b[int(len(b) * 0.99)] / 1e3}
+    # whole flights: the paper vehicle on each plant, and the PX4 airframes as published
+    # (rigid body, their rotor lag and the lag compensator, Iris's rotor-speed command map) on
+    # their presets; the law on the truth at 1 kHz (sim.simulate: PX4's 250 Hz estimator is
+    # px4sim's plain-Python loop, not this one)
+    flights = {name: (s, "tuned") for name, s in models.items()}
+    for name, preset in AIRFRAMES:
+        flights[name] = (replace(sc, vehicle=load_vehicle(ROOT / "vehicles" / f"{name}.toml")),
+                         preset)
     steps = int(seconds_sim / sc.dt_s)
-    best = {k: math.inf for k in models}
+    best = {k: math.inf for k in flights}
     for _ in range(2):
-        for name, s in models.items():
-            simulate(s, LAW, steps=10)
+        for name, (s, preset) in flights.items():
+            simulate(s, LAW, preset, steps=10)
             t0 = time.perf_counter()
-            simulate(s, LAW, steps=steps)
+            simulate(s, LAW, preset, steps=steps)
             best[name] = min(best[name], time.perf_counter() - t0)
-    for name in models:
-        out["flight"][name] = {"law": LAW, "sim_s": steps * sc.dt_s, "wall_s": best[name],
-                               "steps_per_s": steps / best[name],
+    for name, (_, preset) in flights.items():
+        out["flight"][name] = {"law": LAW, "preset": preset, "sim_s": steps * sc.dt_s,
+                               "wall_s": best[name], "steps_per_s": steps / best[name],
                                "real_time_factor": steps * sc.dt_s / best[name]}
     return out
+
+
+AIRFRAMES = (("px4_sih_quadx", "tuned_sih"), ("gazebo_iris", "tuned_iris"))
 
 
 def rigid_body_rows(res: dict) -> list[tuple]:
@@ -338,7 +353,11 @@ def rigid_body_rows(res: dict) -> list[tuple]:
          f"{sh['rigid_body']['median_us'] / sh['paper']['median_us']:.2f}x", "", None),
         ("13 in-process flight on the rigid body", f"RTF {rtf:.0f}x",
          f"Eq. 8 RTF {rtf_p:.0f}x", f"{rtf / rtf_p:.2f}", "RTF >= 500x", rtf >= 500),
-    ]
+    ] + [
+        (f"13 in-process flight: {name} as published", f"RTF {fl[name]['real_time_factor']:.0f}x",
+         f"Eq. 8 RTF {rtf_p:.0f}x", f"{fl[name]['real_time_factor'] / rtf_p:.2f}",
+         "RTF >= 500x", fl[name]["real_time_factor"] >= 500)
+        for name, _ in AIRFRAMES if name in fl]
 
 
 def sensor_steps(n: int) -> dict:
