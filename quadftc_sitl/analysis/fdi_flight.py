@@ -9,7 +9,7 @@ watches; with ``supervise`` it also reconfigures (controllers/spin.py).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -19,6 +19,8 @@ from ..scenario import Scenario
 GYRO_SIGMA_RAD_S = 0.0003 * 1000.0 ** 0.5
 # and its full scale, per axis (the analysis's Limits.gyro_range_rad_s): rates clip there
 GYRO_RANGE_RAD_S = 2000.0 * 3.141592653589793 / 180.0
+# a stop (``fly_fdi(stop=...)``) judges the flight in pieces of this many steps
+STOP_EVERY = 500
 
 
 @dataclass
@@ -33,7 +35,18 @@ class FdiFlight:
     declared: np.ndarray     # (n,) int: 0 healthy, else the motor declared failed
     events: list             # (t, +m detected / -m cleared, onset_s, loss)
     mode: np.ndarray         # (n,) int: 0 nominal, 1 reallocated, 2 relaxed hover
-    steps: int               # flown (less than asked if the state went non-finite)
+    steps: int               # flown (less than asked if the state went non-finite, or stopped)
+    error: np.ndarray | None = None   # (n, 3) the nominal law's attitude error (wrapped)
+    asked: int = 0           # steps asked for
+
+    def flown(self) -> "FdiFlight":
+        """The flight cut to the steps flown (what a verdict is computed from)."""
+        k = self.steps
+        cut = {f: getattr(self, f)[:k] for f in ("t", "altitude", "attitude", "rates", "motors",
+                                                  "losses", "estimates", "declared", "mode",
+                                                  "error")}
+        t_end = self.t[k - 1] + 1e-9 if k else -1.0
+        return replace(self, events=[e for e in self.events if e[0] <= t_end], **cut)
 
     def first_detection(self):
         """(t, motor, onset) of the first detection, or None."""
@@ -46,10 +59,12 @@ class FdiFlight:
 def fly_fdi(scenario: Scenario, law: str = "smc", preset: str = "tuned", steps: int | None = None,
             gyro_noise_rad_s: float = 0.0, seed: int = 0, supervise: bool = False,
             spin_settings: dict | None = None, gyro_range_rad_s: float = GYRO_RANGE_RAD_S,
-            **fdi_settings) -> FdiFlight:
+            stop=None, **fdi_settings) -> FdiFlight:
     """``supervise``: on the FDI's decision, the weak motor's loss allocated around it below
     the full-attitude bound, the relaxed-hover law past it (controllers/spin.py), the nominal
-    law again when the fault clears."""
+    law again when the fault clears. ``stop(out, k0, k1)``, as in ``sim.simulate``: called
+    every ``STOP_EVERY`` steps with the flight being filled; a step i it returns ends the flight
+    there (``steps`` = i + 1; a campaign stops a lost flight)."""
     from ..controllers.spin import Supervisor
     from ..core.wire import encode_motors
     from ..sim import build_controller, build_plant, controller_step, land_faults, \
@@ -65,7 +80,9 @@ def fly_fdi(scenario: Scenario, law: str = "smc", preset: str = "tuned", steps: 
     rng = np.random.default_rng(seed)
     out = FdiFlight(np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)),
                     np.zeros((n, 4)), np.zeros((n, 4)), np.zeros((n, 4)),
-                    np.zeros(n, dtype=np.int64), [], np.zeros(n, dtype=np.int64), 0)
+                    np.zeros(n, dtype=np.int64), [], np.zeros(n, dtype=np.int64), 0,
+                    np.zeros((n, 3)), n)
+    k0 = 0
     events = list(scenario.faults.events)
     ei = 0
     u_prev = np.asarray(plant.arrays.last_u, dtype=float).copy()
@@ -101,7 +118,14 @@ def fly_fdi(scenario: Scenario, law: str = "smc", preset: str = "tuned", steps: 
         out.attitude[k], out.rates[k] = obs.attitude, body
         out.motors[k], out.losses[k] = u_prev, plant.faults.loss
         out.estimates[k], out.declared[k] = fdi.estimates(), fdi.motor
+        out.error[k] = st.error
         out.steps = k + 1
         if not np.isfinite(plant.arrays.x).all():
             break
+        if stop is not None and ((k + 1) % STOP_EVERY == 0 or k + 1 == n):
+            i = stop(out, k0, k + 1)
+            k0 = k + 1
+            if i is not None:
+                out.steps = int(i) + 1
+                break
     return out

@@ -9,6 +9,19 @@ A flight is **lost** at the first step where any of these holds (the campaign fi
   judged: from ``skip_s`` on (the reaching transient from the start is not judged), and not
   within ``recovery_s`` after a fault change (a fault switching on, or off, or changing).
 
+**Degraded mode** (flights flown with the motor FDI and the supervisor, ``fdi`` of a campaign
+file; controllers/spin.py): at the steps where the supervisor had declared the relaxed hover
+(yaw given up, the vehicle spinning), the roll/pitch/yaw rules above give way to
+
+* ``thrust axis``: the thrust axis' tilt from vertical, arccos(cos φ cos θ), exceeds
+  ``tilt_rad`` at any time, or ``degraded_tilt_rad`` at a judged time;
+* ``altitude``: |altitude - reference| exceeds ``altitude_band_m`` at a judged time;
+
+and on every step of such a flight (whatever the mode) ``spin rate``: some body rate the gyro
+reported reached its full scale ``gyro_range_rad_s`` (a gyro at its rail no longer measures the
+spin), and ``non-finite`` covers the rates and the altitude as well. A flight that ended before
+its duration (a state the wire could not carry, a non-finite state) is lost at its last step.
+
 Otherwise it **kept control**. Being lost is final: the row describes the flight up to and
 including the step of loss (``t_loss_s``) and no further, so a flight core that stops computing a
 flight at that step (early stop) gives exactly the same row as one that flies to the end; kept
@@ -41,6 +54,10 @@ class Criteria:
     recovery_s: float = 3.0
     attitude_error_rad: float = 0.2
     tilt_rad: float = 1.0
+    # degraded mode (the relaxed hover), see the module docstring
+    degraded_tilt_rad: float = 0.5            # 29 deg
+    altitude_band_m: float = 1.0
+    gyro_range_rad_s: float = math.radians(2000.0)
 
 
 def _first(mask: np.ndarray) -> int | None:
@@ -76,25 +93,49 @@ def _finite_cols(*arrays) -> np.ndarray | None:
     return bad
 
 
-def _judge(t, att, abs_e, u, crit: Criteria, onsets):
-    """``att`` (3, n), ``abs_e`` (3, n), ``u`` (4, n), transposed."""
+def _judge(t, att, abs_e, u, crit: Criteria, onsets, deg=None):
+    """``att`` (3, n), ``abs_e`` (3, n), ``u`` (4, n), transposed. ``deg``: None, or
+    (relaxed (n,) bool, rates (3, n), altitude error (n,), truncated) of a flight flown with
+    the supervisor (the degraded-mode rules of the module docstring)."""
     cands = []
-    bad = _finite_cols(att, abs_e, u)
+    extra = () if deg is None else (deg[1], deg[2][None, :])
+    bad = _finite_cols(att, abs_e, u, *extra)
     if bad is not None:
         i = _first(bad)
         cands.append((i, 0, "non-finite state"))
+    if deg is not None and deg[3] and len(t):
+        cands.append((len(t) - 1, 0, "non-finite state: the flight could not go on"))
+    relaxed = np.zeros(len(t), dtype=bool) if deg is None else deg[0]
+    nominal = ~relaxed
     with np.errstate(invalid="ignore"):
         tilt = np.maximum(np.abs(att[0]), np.abs(att[1]))
-        i = _first(tilt > crit.tilt_rad)
+        i = _first(nominal & (tilt > crit.tilt_rad))
         if i is not None:
             ax = AXES[0 if abs(att[0, i]) >= abs(att[1, i]) else 1]
             cands.append((i, 1, f"tilt: |{ax}| > {crit.tilt_rad:g} rad"))
         judged = t >= crit.skip_s - EPS
         judged &= ~in_recovery(t, onsets, crit.recovery_s)
-        i = _first(judged & (abs_e.max(0) > crit.attitude_error_rad))
+        i = _first(judged & nominal & (abs_e.max(0) > crit.attitude_error_rad))
         if i is not None:
             ax = AXES[int(np.argmax(abs_e[:, i]))]
             cands.append((i, 2, f"attitude error: |e {ax}| > {crit.attitude_error_rad:g} rad"))
+        if deg is not None:
+            _rel, rates, alt_err, _trunc = deg
+            if relaxed.any():
+                axis = np.arccos(np.clip(np.cos(att[0]) * np.cos(att[1]), -1.0, 1.0))
+                i = _first(relaxed & ((axis > crit.tilt_rad)
+                                      | (judged & (axis > crit.degraded_tilt_rad))))
+                if i is not None:
+                    lim = crit.tilt_rad if axis[i] > crit.tilt_rad else crit.degraded_tilt_rad
+                    cands.append((i, 1, f"thrust axis: tilt > {lim:g} rad (relaxed hover)"))
+                i = _first(relaxed & judged & (np.abs(alt_err) > crit.altitude_band_m))
+                if i is not None:
+                    cands.append((i, 2, f"altitude: |error| > {crit.altitude_band_m:g} m "
+                                        "(relaxed hover)"))
+            i = _first(np.abs(rates).max(0) >= crit.gyro_range_rad_s * (1 - 1e-9))
+            if i is not None:
+                cands.append((i, 1, f"spin rate: a gyro axis at its "
+                                    f"{crit.gyro_range_rad_s:g} rad/s range"))
     if not cands:
         return "ok", None, None
     i, _, why = min(cands)
@@ -111,10 +152,26 @@ def _arrays(log):
         return t, att, np.abs(e), e, u
 
 
-def judge(log, crit: Criteria, onsets) -> tuple[str, str | None, int | None]:
-    """("ok" | "lost", reason, index of the step of loss)."""
+def _degraded(f, z_ref: float, k0: int = 0, k1: int | None = None, truncated: bool = False):
+    """The degraded-mode arrays of ``_judge`` from an FDI flight (analysis/fdi_flight.py)
+    over steps k0..k1-1."""
+    sl = slice(k0, k1)
+    return (np.asarray(f.mode[sl]) == RELAXED_HOVER,
+            np.ascontiguousarray(np.asarray(f.rates[sl], dtype=float).T),
+            np.asarray(f.altitude[sl], dtype=float) - z_ref, truncated)
+
+
+# the supervisor's mode number for the relaxed hover (controllers/spin.py, Supervisor.mode)
+RELAXED_HOVER = 2
+
+
+def judge(log, crit: Criteria, onsets, fdi=None, z_ref: float = 0.0,
+          truncated: bool = False) -> tuple[str, str | None, int | None]:
+    """("ok" | "lost", reason, index of the step of loss). ``fdi``: the flight's FDI record
+    (``fly_fdi(...).flown()``, whose arrays ``log`` may be), for the degraded-mode rules."""
     t, att, abs_e, _e, u = _arrays(log)
-    return _judge(t, att, abs_e, u, crit, onsets)
+    deg = None if fdi is None else _degraded(fdi, z_ref, truncated=truncated)
+    return _judge(t, att, abs_e, u, crit, onsets, deg)
 
 
 class EarlyStop:
@@ -125,16 +182,19 @@ class EarlyStop:
     the flight as it is flown finds exactly the step :func:`judge` finds on the whole log, and
     the row computed from the stopped flight equals the row of the flight flown to the end."""
 
-    def __init__(self, crit: Criteria, onsets):
-        self.crit, self.onsets = crit, list(onsets)
+    def __init__(self, crit: Criteria, onsets, z_ref: float | None = None):
+        """``z_ref``: the flight is an FDI flight (``fly_fdi(stop=...)``), judged with the
+        degraded-mode rules against this altitude reference."""
+        self.crit, self.onsets, self.z_ref = crit, list(onsets), z_ref
 
     def __call__(self, out, k0: int, k1: int) -> int | None:
         t = np.asarray(out.t[k0:k1], dtype=float)
         att = np.ascontiguousarray(out.attitude[k0:k1].T)
         e = np.ascontiguousarray(out.error[k0:k1].T)
         u = np.ascontiguousarray(out.motors[k0:k1].T)
+        deg = None if self.z_ref is None else _degraded(out, self.z_ref, k0, k1)
         with np.errstate(invalid="ignore"):
-            status, _, i = _judge(t, att, np.abs(e), u, self.crit, self.onsets)
+            status, _, i = _judge(t, att, np.abs(e), u, self.crit, self.onsets, deg)
         return None if status == "ok" else k0 + i
 
 
@@ -155,11 +215,16 @@ def _window(e2: np.ndarray, abs_e: np.ndarray, a: int, b: int, name: str) -> dic
     return out
 
 
-def outcome_row(log, crit: Criteria, onsets, u_limits, dt_s: float) -> dict:
-    """The outcome columns of a flight's database row (see the module docstring)."""
+def outcome_row(log, crit: Criteria, onsets, u_limits, dt_s: float, fdi=None,
+                z_ref: float = 0.0, truncated: bool = False) -> dict:
+    """The outcome columns of a flight's database row (see the module docstring). ``fdi``:
+    the FDI record of a flight flown with the FDI (``fly_fdi(...).flown()``): the degraded-mode
+    rules apply and the FDI's columns (:func:`fdi_columns`) are added; ``truncated``: the
+    flight ended before its duration without being stopped as lost."""
     t, att, abs_e, e, u = _arrays(log)
+    deg = None if fdi is None else _degraded(fdi, z_ref, truncated=truncated)
     with np.errstate(invalid="ignore", over="ignore"):
-        status, reason, i_loss = _judge(t, att, abs_e, u, crit, onsets)
+        status, reason, i_loss = _judge(t, att, abs_e, u, crit, onsets, deg)
         n = len(t) if i_loss is None else i_loss + 1
         t, e, u, abs_e = t[:n], e[:, :n], u[:, :n], abs_e[:, :n]
         e2 = e * e
@@ -184,5 +249,49 @@ def outcome_row(log, crit: Criteria, onsets, u_limits, dt_s: float) -> dict:
             row["sat_frac"] = _v(((us <= lo + tol) | (us >= hi - tol)).any(0).mean())
         else:
             row["tv_per_s"] = row["rms_dev"] = row["sat_frac"] = None
+    if fdi is not None:
+        row.update(fdi_columns(fdi, n, onsets, z_ref, dt_s))
     row["error"] = None
     return row
+
+
+FDI_COLUMNS = ("detections", "false_alarms", "detect_delay_s", "isolated_motor",
+               "isolation_ok", "relaxed_s", "altitude_lost_m", "spin_max_rad_s")
+
+
+def fdi_columns(f, n: int, onsets, z_ref: float, dt_s: float) -> dict:
+    """The FDI's columns over the first ``n`` steps (the flight as judged) of FDI record ``f``:
+
+    * ``detections``: detection events; ``false_alarms``: those at a step with no fault in
+      force (before the first onset, or in an intermittent fault's off interval);
+    * ``detect_delay_s``: first detection at or after the first onset, with a fault in force,
+      minus that onset (None: never detected); ``isolated_motor``: the motor it declared;
+      ``isolation_ok``: 1 if that motor was faulty then, 0 if not, None if never detected;
+    * ``relaxed_s``: time in the relaxed hover; ``altitude_lost_m``: the height at the first
+      onset minus the lowest height after it; ``spin_max_rad_s``: the largest |body rate|
+      the gyro reported (after the first onset)."""
+    t = np.asarray(f.t[:n], dtype=float)
+    loss = np.asarray(f.losses[:n], dtype=float)
+    on = sorted(float(o) for o in onsets)
+    det = false = 0
+    delay = motor = ok = None
+    for te, ev, _onset, _l in f.events:
+        if ev <= 0 or not len(t) or te > t[-1] + EPS:
+            continue
+        det += 1
+        k = min(int(round(te / dt_s)), len(t) - 1)
+        faulty = loss[k] > 0
+        if not faulty.any():
+            false += 1
+        elif delay is None and on and te >= on[0] - EPS:
+            delay, motor, ok = te - on[0], int(ev), int(bool(faulty[int(ev) - 1]))
+    i0 = int(np.searchsorted(t, on[0] - EPS)) if on else len(t)
+    z = np.asarray(f.altitude[:n], dtype=float)
+    r = np.abs(np.asarray(f.rates[:n], dtype=float))
+    lost_z = _v(z[i0] - z[i0:].min()) if i0 < len(t) else None
+    return dict(detections=det, false_alarms=false, detect_delay_s=delay,
+                isolated_motor=motor, isolation_ok=ok,
+                relaxed_s=float((np.asarray(f.mode[:n]) == RELAXED_HOVER).sum() * dt_s),
+                altitude_lost_m=lost_z,
+                spin_max_rad_s=_v(np.sqrt((r[i0:] ** 2).sum(1)).max()) if i0 < len(t)
+                else None)

@@ -65,7 +65,8 @@ def run_main(args) -> int:
     where = f"Dask at {args.scheduler}" if args.scheduler else \
         ("this process" if engine.workers == 1 else "a local pool")
     if not args.quiet:
-        print(f"campaign {c.name}: {c.flights} cases x {len(c.laws)} laws = {c.total} flights "
+        modes = "" if c.fdi == ("off",) else f" x {len(c.fdi)} FDI modes"
+        print(f"campaign {c.name}: {c.flights} cases x {len(c.laws)} laws{modes} = {c.total} flights "
               f"of {c.duration_s:g} s, on {where} ({engine.workers} workers) -> {db}",
               file=sys.stderr, flush=True)
     # SIGTERM like Ctrl-C: stop cleanly with the database consistent

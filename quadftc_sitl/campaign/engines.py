@@ -16,6 +16,8 @@ import time
 from concurrent.futures import Future
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..config import ConfigError
 from ..analysis.outcome import EarlyStop, outcome_row
 from .spec import Campaign, flight_scenario
@@ -32,16 +34,47 @@ def _simulate():
     return simulate
 
 
+def noise_seed(c: Campaign, case: int) -> int:
+    """The gyro noise's seed of case ``case``: the same in every FDI mode and for every law."""
+    return int(np.random.SeedSequence(entropy=c.seed, spawn_key=(case, 1)).generate_state(1)[0])
+
+
+def fly_fdi_row(c: Campaign, sc, law: str, mode: str, case: int) -> dict:
+    """An FDI flight (``watch`` or ``supervise``) through ``analysis.fdi_flight.fly_fdi``, the
+    loop of the SITL's per-step functions, stopped at its step of loss; its outcome row."""
+    from ..analysis.fdi_flight import fly_fdi
+    onsets = sc.faults.onsets()
+    z_ref = sc.reference.altitude_m
+    early = EarlyStop(c.criteria, onsets, z_ref=z_ref)
+    fired = []
+
+    def stop(out, k0, k1):
+        i = early(out, k0, k1)
+        if i is not None:
+            fired.append(i)
+        return i
+
+    f = fly_fdi(sc, law, c.preset_for(law), gyro_noise_rad_s=c.gyro_noise_rad_s,
+                seed=noise_seed(c, case), supervise=mode == "supervise", stop=stop)
+    flown = f.flown()
+    v = sc.vehicle
+    return outcome_row(flown, c.criteria, onsets, (v.u_min, v.u_max), sc.dt_s, fdi=flown,
+                       z_ref=z_ref, truncated=f.steps < f.asked and not fired)
+
+
 def fly_one(c: Campaign, flight_id: int) -> dict:
     """Fly one flight and return its database row (an error row if anything raises)."""
-    case, law = c.flight(flight_id)
+    case, law, mode = c.variant(flight_id)
     p = c.params(case)
-    row = dict(flight=flight_id, law=law, **p.row())
+    row = dict(flight=flight_id, law=law, fdi=mode, **p.row())
     try:
         sc = flight_scenario(c, p)
         onsets = sc.faults.onsets()
+        if mode != "off":
+            row.update(fly_fdi_row(c, sc, law, mode, case))
+            return row
         # a lost flight ends at its step of loss: the row is the same as flown to the end
-        log = _simulate()(sc, law, c.preset, stop=EarlyStop(c.criteria, onsets))
+        log = _simulate()(sc, law, c.preset_for(law), stop=EarlyStop(c.criteria, onsets))
         v = sc.vehicle
         row.update(outcome_row(log, c.criteria, onsets, (v.u_min, v.u_max), sc.dt_s))
     except Exception as e:   # noqa: BLE001 - any failure of one flight is that flight's row

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..analysis.compare import save_figure, title
+from ..analysis.compare import save_figure
+from ..analysis.compare import title as law_title
 from .store import NAMES, Store
 
 Z95 = 1.959963984540054
@@ -31,6 +32,47 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float, float]:
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
     # at 0 and n the bound is exactly 0 or 1 (the formula gives it up to rounding)
     return p, 0.0 if k == 0 else max(0.0, c - h), 1.0 if k == n else min(1.0, c + h)
+
+
+def title(label: str) -> str:
+    """A variant's title: the law's, and its FDI mode unless off (label ``law`` or
+    ``law/mode``)."""
+    law, _, mode = label.partition("/")
+    return law_title(law) + ("" if mode in ("", "off") else f" +{mode}")
+
+
+def variants(meta: dict, rows: list[dict]) -> list[str]:
+    """The label of every law x FDI mode the campaign flew: ``law/mode``, or the law alone
+    when the campaign had no FDI (databases from before the FDI modes included)."""
+    laws = [L for L in meta.get("laws", "").split(",") if L] or sorted({r["law"] for r in rows})
+    modes = [m for m in meta.get("fdi", "").split(",") if m] or ["off"]
+    if modes == ["off"]:
+        return laws
+    return [f"{L}/{m}" for L in laws for m in modes]
+
+
+def _of(rows: list[dict], label: str) -> list[dict]:
+    """The rows of variant ``label`` (``law`` or ``law/mode``)."""
+    law, _, mode = label.partition("/")
+    return [r for r in rows if r["law"] == law and (r.get("fdi") or "off") == (mode or "off")]
+
+
+def _fdi_summary(rs: list[dict], kept: list[dict]) -> dict | None:
+    """Detection delay, isolation and false alarms of one variant's FDI flights."""
+    rs = [r for r in rs if r.get("detections") is not None]
+    if not rs:
+        return None
+    faulty = [r for r in rs if r["n_faulty"] > 0]
+    det = [r for r in faulty if r["detect_delay_s"] is not None]
+    return dict(flights=len(rs), faulty=len(faulty), detected=len(det),
+                isolation_ok=sum(r["isolation_ok"] == 1 for r in det),
+                detect_delay_s=_q([r["detect_delay_s"] for r in det], (0.5, 0.9, 1.0)),
+                false_alarms=sum(r["false_alarms"] for r in rs),
+                flights_with_false_alarm=sum(r["false_alarms"] > 0 for r in rs),
+                flight_s=sum(r["flown_s"] or 0.0 for r in rs),
+                relaxed=sum((r["relaxed_s"] or 0) > 0 for r in rs),
+                altitude_lost_m=_q([r["altitude_lost_m"] for r in kept
+                                    if r.get("altitude_lost_m") is not None], (0.5, 0.9, 1.0)))
 
 
 def _post_rmse(r: dict) -> float | None:
@@ -70,13 +112,12 @@ def boundary(points: list[tuple[float, float, float]], level: float = 0.5) -> fl
 def summarise(store: Store, n_bins: int = 10) -> dict:
     meta = store.meta()
     rows = store.rows()
-    laws = [L for L in meta.get("laws", "").split(",") if L] or sorted({r["law"] for r in rows})
     out = {"campaign": meta.get("name"), "code_version": meta.get("code_version"),
            "flights_expected": int(meta.get("flights", 0)), "flights_stored": len(rows),
            "laws": {}}
     bins = severity_bins(n_bins)
-    for L in laws:
-        rs = [r for r in rows if r["law"] == L]
+    for L in variants(meta, rows):
+        rs = _of(rows, L)
         kept = [r for r in rs if r["status"] == "ok"]
         lost = [r for r in rs if r["status"] == "lost"]
         err = [r for r in rs if r["status"] == "error"]
@@ -120,7 +161,8 @@ def summarise(store: Store, n_bins: int = 10) -> dict:
             post_rmse_rad=_q([_post_rmse(r) for r in kept]),
             peak_error_rad=_q([r["peak_error_rad"] for r in kept]),
             tv_per_s=_q([r["tv_per_s"] for r in kept]),
-            errors_examples=[r["error"] for r in err[:3]])
+            errors_examples=[r["error"] for r in err[:3]],
+            fdi=_fdi_summary(rs, kept))
     return out
 
 
@@ -180,6 +222,19 @@ def format_report(s: dict) -> str:
         lines.append("    success: " + "; ".join(bk))
         if d["errors"]:
             lines.append(f"    errors: {d['errors']}, e.g. {d['errors_examples'][0]}")
+        fd = d.get("fdi")
+        if fd:
+            q = fd["detect_delay_s"]
+            dl = "-" if q[0] is None else \
+                f"p50 {1e3 * q[0]:.0f} / p90 {1e3 * q[1]:.0f} / max {1e3 * q[2]:.0f} ms"
+            al = fd["altitude_lost_m"]
+            lines.append(
+                f"    FDI: detected {fd['detected']}/{fd['faulty']} faulty flights, delay {dl}; "
+                f"isolation correct {fd['isolation_ok']}/{fd['detected']}; false alarms "
+                f"{fd['false_alarms']} in {fd['flights_with_false_alarm']} of {fd['flights']} "
+                f"flights ({fd['flight_s']:.0f} s flown); relaxed hover in {fd['relaxed']}"
+                + ("" if al[0] is None else
+                   f"; altitude lost (kept, after the onset) p50 {al[0]:.2f} / max {al[2]:.2f} m"))
     return "\n".join(lines)
 
 
@@ -216,7 +271,7 @@ def figures(store: Store, s: dict, out_dir) -> list[str]:
     fig, axs = plt.subplots(1, len(laws), figsize=(3.6 * len(laws) + 1, 4), sharey=True,
                             squeeze=False)
     for ax, L in zip(axs[0], laws):
-        rs = [r for r in rows if r["law"] == L and r["onset_s"] is not None]
+        rs = [r for r in _of(rows, L) if r["onset_s"] is not None]
         for status, mk, col, lab in (("ok", "o", "tab:green", "kept"),
                                      ("lost", "x", "tab:red", "lost"),
                                      ("error", "s", "k", "error")):
@@ -237,8 +292,8 @@ def figures(store: Store, s: dict, out_dir) -> list[str]:
 
     fig, ax = plt.subplots(figsize=(9, 5))
     for L in laws:
-        v = np.sort([x for x in (_post_rmse(r) for r in rows if r["law"] == L
-                                 and r["status"] == "ok") if x is not None])
+        v = np.sort([x for x in (_post_rmse(r) for r in _of(rows, L)
+                                 if r["status"] == "ok") if x is not None])
         if len(v):
             ax.step(1e3 * v, np.arange(1, len(v) + 1) / len(v), where="post", label=title(L))
     ax.set_xscale("log")

@@ -35,7 +35,8 @@ def campaign_meta(c) -> dict[str, str]:
             "name": c.name, "campaign_file": c.path, "campaign_text": c.text,
             "scenario_file": c.base_path, "scenario_text": c.base.source,
             "vehicle_text": c.base.vehicle.source, "code_version": code_version(),
-            "laws": ",".join(c.laws), "preset": c.preset, "cases": str(c.flights),
+            "laws": ",".join(c.laws), "fdi": ",".join(c.fdi), "preset": c.preset,
+            "presets": ",".join(f"{k}={v}" for k, v in c.law_presets), "cases": str(c.flights),
             "flights": str(c.total), "seed": str(c.seed), "duration_s": repr(c.duration_s),
             "dt_s": repr(c.base.dt_s),
             # what 'campaign scenario' and 'verify' need without the files: the base scenario

@@ -7,6 +7,9 @@ Example (see ``campaigns/envelope.toml`` for every key, documented)::
     laws = ["nn_anftsmc", "anftsmc", "asmc", "smc"]
     preset = "tuned"
     flights = 1000                            # sampled cases; every law flies every case
+
+    [presets]                                 # optional: a law's own preset, over 'preset'
+    smc = "tuned_sih"
     seed = 20201541
     duration_s = 30.0
 
@@ -23,11 +26,27 @@ Example (see ``campaigns/envelope.toml`` for every key, documented)::
     disturbance_direction = "random"                # ... uniform on the sphere, or [x, y, z]
     initial_attitude_rad = { uniform = [-0.2, 0.2] } # each of roll, pitch, yaw
 
+    reference_amplitude_rad = 0.0   # a random attitude reference: one sine per axis of
+    reference_frequency_hz = 0.1    # these, random phase (0: the base scenario's reference)
+
     [criteria]
     skip_s = 5.0                 # the reaching transient from the start is not judged
     recovery_s = 3.0             # after every fault change, this long to come back
     attitude_error_rad = 0.2     # |error| on every axis, outside those windows
     tilt_rad = 1.0               # |roll| or |pitch| beyond this at any time: lost
+    degraded_tilt_rad = 0.5      # relaxed hover: thrust axis tilt, outside those windows
+    altitude_band_m = 1.0        # relaxed hover: |altitude - reference|, outside them
+    gyro_range_rad_s = 34.9      # a gyro axis at its full scale at any time: lost
+
+With the FDI (``fdi``, a mode or a list of modes; campaigns/envelope_spin.toml)::
+
+    fdi = ["watch", "supervise"]   # every law flies every case once per mode
+    gyro_noise_rad_s = 0.009487    # per-sample gyro noise the FDI and the law see
+
+``off`` (the default): the flight core as before (``sim.simulate``), no FDI; ``watch``: the FDI
+runs and its detections are scored, nobody acts on them; ``supervise``: the degraded-mode
+supervisor reconfigures on them (controllers/spin.py). ``watch`` and ``supervise`` fly
+``analysis.fdi_flight.fly_fdi`` (the SITL's per-step functions in a Python loop).
 
 A distribution is a number (constant), ``{ uniform = [lo, hi] }`` or
 ``{ choice = [a, b, ...], weights = [...] }`` (weights optional). Every value a distribution can
@@ -50,7 +69,9 @@ from ..config import ConfigError, Table, load_toml
 from ..core.faults import Disturbance, FaultEvent, FaultSchedule, N_MOTORS
 from ..shipped import shipped_dir
 from ..scenario import Scenario, load_scenario, resolve_scenario
+from ..analysis.metrics import AXES
 from ..analysis.outcome import Criteria
+from ..core.reference import AttitudeReference, AxisReference, Sine
 
 CAMPAIGN_DIR = shipped_dir("campaigns")   # package data (quadftc_sitl/shipped.py), in a wheel too
 
@@ -159,6 +180,11 @@ class Sampling:
     disturbance_rad_s2: Dist
     disturbance_direction: tuple[float, float, float] | None   # None: uniform on the sphere
     initial_attitude_rad: Dist
+    reference_amplitude_rad: Dist
+    reference_frequency_hz: Dist
+
+
+FDI_MODES = ("off", "watch", "supervise")
 
 
 @dataclass(frozen=True)
@@ -176,6 +202,9 @@ class Campaign:
     duration_s: float
     sample: Sampling
     criteria: Criteria
+    fdi: tuple[str, ...] = ("off",)     # FDI modes, each flown by every law on every case
+    law_presets: tuple[tuple[str, str], ...] = ()   # [presets]: law -> preset, over ``preset``
+    gyro_noise_rad_s: float = 0.0       # on what the law and the FDI see (FDI flights)
 
     @property
     def steps(self) -> int:
@@ -183,14 +212,26 @@ class Campaign:
 
     @property
     def total(self) -> int:
-        """Rows in the finished database: every law on every case."""
-        return self.flights * len(self.laws)
+        """Rows in the finished database: every law on every case, in every FDI mode."""
+        return self.flights * len(self.laws) * len(self.fdi)
 
-    def flight(self, flight_id: int) -> tuple[int, str]:
-        """Flight id -> (case, law). Ids run case by case, law by law within a case."""
+    def variant(self, flight_id: int) -> tuple[int, str, str]:
+        """Flight id -> (case, law, FDI mode). Ids run case by case, law by law within a case,
+        mode by mode within a law (with one mode, id = case x laws + law)."""
         if not 0 <= flight_id < self.total:
             raise ValueError(f"flight id {flight_id} outside 0..{self.total - 1}")
-        return flight_id // len(self.laws), self.laws[flight_id % len(self.laws)]
+        m = len(self.fdi)
+        lk, mi = divmod(flight_id, m)
+        return lk // len(self.laws), self.laws[lk % len(self.laws)], self.fdi[mi]
+
+    def preset_for(self, law: str) -> str:
+        """The gain preset ``law`` flies: its ``[presets]`` entry, else ``preset``."""
+        return dict(self.law_presets).get(law, self.preset)
+
+    def flight(self, flight_id: int) -> tuple[int, str]:
+        """Flight id -> (case, law)."""
+        case, law, _ = self.variant(flight_id)
+        return case, law
 
     def params(self, case: int) -> "FlightParams":
         return sample_case(self, case)
@@ -228,6 +269,10 @@ def load_campaign(path: str | Path) -> Campaign:
         raise t.error("laws", "must be a non-empty list of distinct laws among "
                       + ", ".join(LAWS), laws)
     preset = t.string("preset", "tuned", choices=tuple(presets()))
+    pt = t.table("presets", {})
+    law_presets = tuple((L, pt.string(L, preset, choices=tuple(presets()))) for L in laws
+                        if pt.has(L))
+    pt.done()
     flights = t.integer("flights", lo=1, hi=10_000_000)
     seed = t.integer("seed", lo=0, hi=2**63 - 1)
     duration = t.number("duration_s", base.duration_s, lo=0.0, hi=1e6, lo_open=True)
@@ -264,7 +309,18 @@ def load_campaign(path: str | Path) -> Campaign:
         raise s.error("disturbance_direction", "must be \"random\" or a non-zero [x, y, z]",
                       ddir)
     att0 = read_dist(s, "initial_attitude_rad", 0.0, -1.0, 1.0)
+    ref_amp = read_dist(s, "reference_amplitude_rad", 0.0, 0.0, 1.0)
+    ref_hz = read_dist(s, "reference_frequency_hz", 0.1, 0.0, 100.0)
     s.done()
+    fdi = t.raw("fdi", "off")
+    if isinstance(fdi, str):
+        fdi = [fdi]
+    if not isinstance(fdi, list) or not fdi or any(m not in FDI_MODES for m in fdi) \
+            or len(set(fdi)) != len(fdi):
+        raise t.error("fdi", "must be a mode or a list of distinct modes among "
+                      + ", ".join(FDI_MODES), fdi)
+    from ..analysis.fdi_flight import GYRO_SIGMA_RAD_S
+    noise = t.number("gyro_noise_rad_s", GYRO_SIGMA_RAD_S, lo=0.0, hi=10.0)
 
     c = t.table("criteria", {})
     dc = Criteria()
@@ -274,14 +330,21 @@ def load_campaign(path: str | Path) -> Campaign:
                     attitude_error_rad=c.number("attitude_error_rad", dc.attitude_error_rad,
                                                 lo=0.0, hi=math.pi, lo_open=True),
                     tilt_rad=c.number("tilt_rad", dc.tilt_rad, lo=0.0, hi=math.pi,
-                                      lo_open=True))
+                                      lo_open=True),
+                    degraded_tilt_rad=c.number("degraded_tilt_rad", dc.degraded_tilt_rad,
+                                               lo=0.0, hi=math.pi, lo_open=True),
+                    altitude_band_m=c.number("altitude_band_m", dc.altitude_band_m, lo=0.0,
+                                             hi=1e6, lo_open=True),
+                    gyro_range_rad_s=c.number("gyro_range_rad_s", dc.gyro_range_rad_s,
+                                              lo=0.0, hi=1e6, lo_open=True))
     c.done()
     t.done()
     sampling = Sampling(faulty, tuple(int(i) for i in ids), onset, severity, inter, on_s, off_s,
-                        mismatch, dmag, direction, att0)
+                        mismatch, dmag, direction, att0, ref_amp, ref_hz)
     return Campaign(name=name, description=desc, path=str(path), text=text, base=base,
                     base_path=str(sfile), laws=tuple(laws), preset=preset, flights=flights,
-                    seed=seed, duration_s=duration, sample=sampling, criteria=crit)
+                    seed=seed, duration_s=duration, sample=sampling, criteria=crit,
+                    fdi=tuple(fdi), gyro_noise_rad_s=noise, law_presets=law_presets)
 
 
 # ------------------------------------------------------------------------------- one case
@@ -299,6 +362,9 @@ class FlightParams:
     inertia_mismatch: float
     disturbance_rad_s2: tuple[float, float, float]
     initial_attitude_rad: tuple[float, float, float]
+    # a random attitude reference, per axis (amplitude rad, frequency Hz, phase rad); None:
+    # the base scenario's
+    reference: tuple[tuple[float, float, float], ...] | None = None
 
     def events(self, duration_s: float) -> tuple[FaultEvent, ...]:
         """The fault schedule: each faulty motor from its onset; intermittent faults switch off
@@ -343,6 +409,8 @@ class FlightParams:
                  dist_pitch_rad_s2=d[1], dist_yaw_rad_s2=d[2])
         a = self.initial_attitude_rad
         r.update(init_roll_rad=a[0], init_pitch_rad=a[1], init_yaw_rad=a[2])
+        for ax, (amp, hz, ph) in zip(AXES, self.reference or ((None,) * 3,) * 3):
+            r.update({f"ref_{ax}_amp_rad": amp, f"ref_{ax}_hz": hz, f"ref_{ax}_phase_rad": ph})
         return r
 
 
@@ -373,9 +441,14 @@ def sample_case(c: Campaign, case: int) -> FlightParams:
         u = np.asarray(s.disturbance_direction)
     dist = tuple(float(x) for x in mag * u)
     att0 = tuple(s.initial_attitude_rad.draw(rng) for _ in range(3))
+    # drawn last: campaigns without a random reference keep every case they had
+    ref = None
+    if not (s.reference_amplitude_rad.kind == "const" and s.reference_amplitude_rad.values[0] == 0):
+        ref = tuple((s.reference_amplitude_rad.draw(rng), s.reference_frequency_hz.draw(rng),
+                     float(rng.uniform(0.0, 2 * math.pi))) for _ in range(3))
     return FlightParams(case, motors, tuple(sev_all[m - 1] for m in motors),
                         tuple(ons_all[m - 1] for m in motors), inter, on_s, off_s, mismatch,
-                        dist, att0)
+                        dist, att0, ref)
 
 
 def flight_scenario(c: Campaign, p: FlightParams, duration_s: float | None = None) -> Scenario:
@@ -385,7 +458,11 @@ def flight_scenario(c: Campaign, p: FlightParams, duration_s: float | None = Non
 
 
 def case_scenario(base: Scenario, name: str, p: FlightParams, duration_s: float) -> Scenario:
-    return replace(base, name=f"{name}_case{p.case}",
+    ref = base.reference
+    if p.reference is not None:
+        ref = AttitudeReference(*(AxisReference(0.0, (Sine(a, f, ph),)) for a, f, ph in
+                                  p.reference), base.reference.altitude_m)
+    return replace(base, name=f"{name}_case{p.case}", reference=ref,
                    description=f"campaign {name}, case {p.case}", duration_s=duration_s,
                    faults=FaultSchedule(p.events(duration_s)),
                    disturbance=Disturbance(p.disturbance_rad_s2),
@@ -404,7 +481,10 @@ def params_from_row(r: dict) -> FlightParams:
                         r["on_s"] if inter else 0.0, r["off_s"] if inter else 0.0,
                         r["inertia_mismatch"],
                         (r["dist_roll_rad_s2"], r["dist_pitch_rad_s2"], r["dist_yaw_rad_s2"]),
-                        (r["init_roll_rad"], r["init_pitch_rad"], r["init_yaw_rad"]))
+                        (r["init_roll_rad"], r["init_pitch_rad"], r["init_yaw_rad"]),
+                        None if r.get("ref_roll_amp_rad") is None else
+                        tuple((r[f"ref_{ax}_amp_rad"], r[f"ref_{ax}_hz"],
+                               r[f"ref_{ax}_phase_rad"]) for ax in AXES))
 
 
 # ----------------------------------------------------------------------- as a scenario file

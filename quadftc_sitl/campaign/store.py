@@ -21,11 +21,12 @@ from pathlib import Path
 from ..config import ConfigError
 from ..core.faults import N_MOTORS
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"   # 2: the FDI mode, the random reference, the FDI columns
 
 # (column, SQL type): the sampled parameters, then the outcome (see spec.FlightParams.row and
 # outcome.outcome_row, which produce exactly these keys).
-PARAM_COLUMNS = [("case_id", "INTEGER"), ("law", "TEXT"), ("n_faulty", "INTEGER"),
+PARAM_COLUMNS = [("case_id", "INTEGER"), ("law", "TEXT"), ("fdi", "TEXT"),
+                 ("n_faulty", "INTEGER"),
                  ("motors", "TEXT"), ("severity", "REAL"), ("onset_s", "REAL"),
                  ("intermittent", "INTEGER"), ("on_s", "REAL"), ("off_s", "REAL"),
                  ("inertia_mismatch", "REAL")]
@@ -35,13 +36,20 @@ PARAM_COLUMNS += [("disturbance_rad_s2", "REAL"), ("dist_roll_rad_s2", "REAL"),
                   ("dist_pitch_rad_s2", "REAL"), ("dist_yaw_rad_s2", "REAL"),
                   ("init_roll_rad", "REAL"), ("init_pitch_rad", "REAL"),
                   ("init_yaw_rad", "REAL")]
+PARAM_COLUMNS += [(f"ref_{a}_{q}", "REAL") for a in ("roll", "pitch", "yaw")
+                  for q in ("amp_rad", "hz", "phase_rad")]
 OUTCOME_COLUMNS = [("status", "TEXT"), ("reason", "TEXT"), ("t_loss_s", "REAL"),
                    ("steps", "INTEGER"), ("flown_s", "REAL")]
 for _w in ("pre", "post"):
     OUTCOME_COLUMNS += [(f"rmse_{_w}_{a}_rad", "REAL") for a in ("roll", "pitch", "yaw")]
     OUTCOME_COLUMNS += [(f"peak_{_w}_{a}_rad", "REAL") for a in ("roll", "pitch", "yaw")]
 OUTCOME_COLUMNS += [("peak_error_rad", "REAL"), ("tv_per_s", "REAL"), ("rms_dev", "REAL"),
-                    ("sat_frac", "REAL"), ("error", "TEXT")]
+                    ("sat_frac", "REAL")]
+# the FDI's (analysis.outcome.fdi_columns; NULL for flights flown without it)
+OUTCOME_COLUMNS += [("detections", "INTEGER"), ("false_alarms", "INTEGER"),
+                    ("detect_delay_s", "REAL"), ("isolated_motor", "INTEGER"),
+                    ("isolation_ok", "INTEGER"), ("relaxed_s", "REAL"),
+                    ("altitude_lost_m", "REAL"), ("spin_max_rad_s", "REAL"), ("error", "TEXT")]
 COLUMNS = [("flight", "INTEGER PRIMARY KEY")] + PARAM_COLUMNS + OUTCOME_COLUMNS
 NAMES = [c for c, _ in COLUMNS]
 
