@@ -14,7 +14,10 @@ file; controllers/spin.py): at the steps where the supervisor had declared the r
 (yaw given up, the vehicle spinning), the roll/pitch/yaw rules above give way to
 
 * ``thrust axis``: the thrust axis' tilt from vertical, arccos(cos φ cos θ), exceeds
-  ``tilt_rad`` at any time, or ``degraded_tilt_rad`` at a judged time;
+  ``degraded_tilt_max_rad`` at any time (default π/2: the thrust no longer holds the vehicle
+  up at all), or ``degraded_tilt_rad`` at a judged time. The hard bound is not ``tilt_rad``:
+  entering the relaxed hover after a complete loss swings the thrust axis far (up to 80-85°
+  for 0.3-0.5 s on px4_sih_spin, docs/results.md) before the spin settles;
 * ``altitude``: |altitude - reference| exceeds ``altitude_band_m`` at a judged time;
 
 and on every step of such a flight (whatever the mode) ``spin rate``: some body rate the gyro
@@ -56,6 +59,7 @@ class Criteria:
     tilt_rad: float = 1.0
     # degraded mode (the relaxed hover), see the module docstring
     degraded_tilt_rad: float = 0.5            # 29 deg
+    degraded_tilt_max_rad: float = math.pi / 2
     altitude_band_m: float = 1.0
     gyro_range_rad_s: float = math.radians(2000.0)
 
@@ -123,10 +127,11 @@ def _judge(t, att, abs_e, u, crit: Criteria, onsets, deg=None):
             _rel, rates, alt_err, _trunc = deg
             if relaxed.any():
                 axis = np.arccos(np.clip(np.cos(att[0]) * np.cos(att[1]), -1.0, 1.0))
-                i = _first(relaxed & ((axis > crit.tilt_rad)
+                hard = crit.degraded_tilt_max_rad
+                i = _first(relaxed & ((axis > hard)
                                       | (judged & (axis > crit.degraded_tilt_rad))))
                 if i is not None:
-                    lim = crit.tilt_rad if axis[i] > crit.tilt_rad else crit.degraded_tilt_rad
+                    lim = hard if axis[i] > hard else crit.degraded_tilt_rad
                     cands.append((i, 1, f"thrust axis: tilt > {lim:g} rad (relaxed hover)"))
                 i = _first(relaxed & judged & (np.abs(alt_err) > crit.altitude_band_m))
                 if i is not None:

@@ -167,16 +167,25 @@ def write_flight_scenario(db, flight: int, out: str | Path | None = None) -> tup
                                            if row["status"] == "lost" else "")})
     comment = (f"Flight {flight} of campaign {name} (code {meta['code_version']}), written by\n"
                f"'quadftc campaign scenario'. Fly it over MAVLink:\n"
-               f"  quadftc run {out} --law {row['law']} --preset {meta['preset']}")
+               f"  quadftc run {out} --law {row['law']} --preset {preset_of(meta, row['law'])}")
+    if (row.get("fdi") or "off") != "off":
+        comment += (f"\nThe campaign flew it with the motor FDI ({row['fdi']}), in process "
+                    f"(analysis.fdi_flight.fly_fdi, gyro noise seeded by the case).")
     out.write_text(scenario_toml(sc, veh.name, comment), encoding="utf-8")
     return out, row
+
+
+def preset_of(meta: dict, law: str) -> str:
+    """The preset ``law`` flew in a campaign database (its [presets] entry, else 'preset')."""
+    per = dict(kv.split("=", 1) for kv in meta.get("presets", "").split(",") if "=" in kv)
+    return per.get(law, meta["preset"])
 
 
 def scenario_main(args) -> int:
     out, row = write_flight_scenario(args.db, args.flight, args.output)
     from .store import Store
     st = Store.open(args.db)
-    preset = st.meta()["preset"]
+    preset = preset_of(st.meta(), row["law"])
     st.conn.close()
     print(f"{out}: flight {args.flight} ({row['law']}), {row['status']}"
           + (f" ({row['reason']} at t = {row['t_loss_s']:g} s)" if row["status"] == "lost"
@@ -210,6 +219,10 @@ def verify_main(args) -> int:
         row = _flight_row(st, args.flight)
     finally:
         st.conn.close()
+    if (row.get("fdi") or "off") != "off":
+        raise ConfigError(f"flight {args.flight} was flown with the motor FDI "
+                          f"({row['fdi']}, in process): its row cannot be recomputed from an "
+                          f"MCAP of 'quadftc run' here")
     log = load_flight(args.mcap)[0]
     sc = load_scenario(args.scenario)
     got = flight_row_from_log(args.db, args.flight, log, sc)

@@ -35,6 +35,7 @@ Example (see ``campaigns/envelope.toml`` for every key, documented)::
     attitude_error_rad = 0.2     # |error| on every axis, outside those windows
     tilt_rad = 1.0               # |roll| or |pitch| beyond this at any time: lost
     degraded_tilt_rad = 0.5      # relaxed hover: thrust axis tilt, outside those windows
+    degraded_tilt_max_rad = 1.5708   # ... and at any time
     altitude_band_m = 1.0        # relaxed hover: |altitude - reference|, outside them
     gyro_range_rad_s = 34.9      # a gyro axis at its full scale at any time: lost
 
@@ -333,6 +334,9 @@ def load_campaign(path: str | Path) -> Campaign:
                                       lo_open=True),
                     degraded_tilt_rad=c.number("degraded_tilt_rad", dc.degraded_tilt_rad,
                                                lo=0.0, hi=math.pi, lo_open=True),
+                    degraded_tilt_max_rad=c.number("degraded_tilt_max_rad",
+                                                   dc.degraded_tilt_max_rad, lo=0.0, hi=math.pi,
+                                                   lo_open=True),
                     altitude_band_m=c.number("altitude_band_m", dc.altitude_band_m, lo=0.0,
                                              hi=1e6, lo_open=True),
                     gyro_range_rad_s=c.number("gyro_range_rad_s", dc.gyro_range_rad_s,
