@@ -3,7 +3,8 @@ campaign over motor, onset time, initial attitude and disturbance (issue 18, "Do
 
     python tools/spin_campaign.py [--scenario motor_loss_hover] [--law nn_anftsmc]
                                   [--preset paper] [--after 6] [--onsets 1.0 1.7]
-                                  [--motors 1 2 3 4] [--vehicle FILE] [--json out.json]
+                                  [--motors 1 2 3 4] [--vehicle FILE] [--lag-lead-ratio A]
+                                  [--json out.json]
 
 Each flight: the scenario's vehicle at hover, gyro noise 0.0003 rad/s/√Hz at 1 kHz on what the
 controller and the FDI see, the fault at the onset, flown ``--after`` s past it. Criteria over
@@ -24,7 +25,9 @@ import time
 
 import numpy as np
 
-from quadftc_sitl.analysis.fdi_flight import GYRO_SIGMA_RAD_S, fly_fdi
+from quadftc_sitl.analysis import outcome
+from quadftc_sitl.analysis.fdi_flight import GYRO_RANGE_RAD_S, GYRO_SIGMA_RAD_S, fly_fdi
+from quadftc_sitl.analysis.outcome import Criteria
 from quadftc_sitl.core.faults import Disturbance, FaultEvent, FaultSchedule
 from quadftc_sitl.scenario import load_scenario, resolve_scenario
 
@@ -33,29 +36,45 @@ DISTURBANCES = {"none": Disturbance(),
                                          amplitude_rad_s2=(1.0, 1.0, 0.5), frequency_hz=1.3)}
 
 
+def criteria(onset: float, after: float) -> Criteria:
+    """The campaign's verdict in analysis/outcome.py's terms: judged over the last 2 s, the
+    thrust axis within 30 deg of vertical (0.5236 rad) and the altitude within 1 m while the
+    supervisor flies the relaxed hover, the attitude within 0.2 rad otherwise; at any time a gyro
+    axis at 2000 deg/s, |roll| or |pitch| past 1 rad in full-attitude flight, or the thrust axis
+    past horizontal, or anything non-finite: lost."""
+    return Criteria(skip_s=onset + after - 2.0, recovery_s=0.0, attitude_error_rad=0.2,
+                    tilt_rad=1.0, degraded_tilt_rad=math.radians(30.0), altitude_band_m=1.0,
+                    gyro_range_rad_s=GYRO_RANGE_RAD_S)
+
+
 def judge(f, scenario, onset, after):
+    truncated = f.steps < scenario.steps
+    f = f.flown()
     n = f.steps
-    t = f.t[:n]
-    ok_finite = n == scenario.steps and np.isfinite(f.attitude[:n]).all()
+    t = f.t
     last = t >= onset + after - 2.0
-    phi, th = f.attitude[:n, 0], f.attitude[:n, 1]
+    phi, th = f.attitude[:, 0], f.attitude[:, 1]
     tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(th), -1, 1)))
-    spin = np.linalg.norm(f.rates[:n], axis=1)
     z_ref = scenario.reference.altitude_m
-    z0 = f.altitude[int(round(onset / scenario.dt_s))]
+    k0 = int(round(onset / scenario.dt_s))
+    z0 = f.altitude[k0]
     det = f.first_detection()
+    status, why, _i = outcome.judge(f, criteria(onset, after), [onset], fdi=f, z_ref=z_ref,
+                                    truncated=truncated)
     row = dict(
         detect_s=None if det is None else round(det[0] - onset, 4),
         isolated=None if det is None else det[1],
-        altitude_lost_m=round(float(z0 - f.altitude[int(round(onset / scenario.dt_s)):n].min()), 3),
+        altitude_lost_m=round(float(z0 - f.altitude[k0:n].min()), 3),
+        below_reference_max_m=round(float(z_ref - f.altitude[k0:n].min()), 3),
+        height_at_onset_m=round(float(z0), 3),
+        tilt_max_deg=round(float(tilt[k0:].max()), 1),
         tilt_max_last2s_deg=round(float(tilt[last].max()), 1) if last.any() else None,
-        alt_err_max_last2s_m=round(float(np.abs(f.altitude[:n][last] - z_ref).max()), 3)
+        alt_err_max_last2s_m=round(float(np.abs(f.altitude[last] - z_ref).max()), 3)
         if last.any() else None,
-        spin_end_rad_s=round(float(spin[-1]), 1),
-        finite=bool(ok_finite))
-    row["kept"] = bool(ok_finite and last.any() and row["tilt_max_last2s_deg"] <= 30
-                       and row["alt_err_max_last2s_m"] <= 1.0
-                       and spin[last].max() < math.radians(2000))
+        spin_end_rad_s=round(float(np.linalg.norm(f.rates[-1])), 1),
+        finite=not truncated)
+    row["kept"] = status == "ok"
+    row["reason"] = why
     return row
 
 
@@ -69,6 +88,9 @@ def main(argv=None) -> int:
     ap.add_argument("--motors", type=int, nargs="+", default=[1, 2, 3, 4])
     ap.add_argument("--vehicle", default=None,
                     help="fly this vehicle file instead of the scenario's, on the rigid body")
+    ap.add_argument("--lag-lead-ratio", type=float, default=None,
+                    help="override the vehicle file's [rotor] lag_lead_ratio (1 = compensator "
+                         "off)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     base = load_scenario(resolve_scenario(a.scenario))
@@ -76,6 +98,9 @@ def main(argv=None) -> int:
         from quadftc_sitl.vehicle_file import load_vehicle
         base = dataclasses.replace(base, vehicle=dataclasses.replace(load_vehicle(a.vehicle),
                                                                      plant_model="rigid_body"))
+    if a.lag_lead_ratio is not None:
+        base = dataclasses.replace(base, vehicle=dataclasses.replace(
+            base.vehicle, lag_lead_ratio=a.lag_lead_ratio))
     rows = []
     t0 = time.time()
     cases = list(itertools.product(a.motors, a.onsets, ((0, 0, 0), (0.1, -0.08, 0.0)),
@@ -91,11 +116,14 @@ def main(argv=None) -> int:
         print(json.dumps(row), flush=True)
     kept = sum(r["kept"] for r in rows)
     lost = [r["altitude_lost_m"] for r in rows]
+    below = [r["below_reference_max_m"] for r in rows]
     det = [r["detect_s"] for r in rows if r["detect_s"] is not None]
     iso = sum(r["isolated"] == r["motor"] for r in rows)
     print(f"\n{kept}/{len(rows)} kept; isolation {iso}/{len(rows)}; detection "
           f"{min(det):.3f}-{max(det):.3f} s; altitude lost median {np.median(lost):.2f} m, "
-          f"max {max(lost):.2f} m; wall {time.time() - t0:.0f} s", flush=True)
+          f"max {max(lost):.2f} m (below the reference: median {np.median(below):.2f}, max "
+          f"{max(below):.2f} m); thrust-axis tilt max {max(r['tilt_max_deg'] for r in rows):.0f} "
+          f"deg; wall {time.time() - t0:.0f} s", flush=True)
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
