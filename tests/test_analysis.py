@@ -143,7 +143,9 @@ def test_lost_law_table_says_when_and_why(tmp_path):
     data = json.loads((tmp_path / "r.json").read_text())
     assert data["laws"]["lost"]["outcome"]["status"] == "lost"
     assert data["criteria"] == {"skip_s": 1.0, "recovery_s": 3.0, "attitude_error_rad": 0.2,
-                                "tilt_rad": 1.0}
+                                "tilt_rad": 1.0, "degraded_tilt_rad": 0.5,
+                                "degraded_tilt_max_rad": math.pi / 2, "altitude_band_m": 1.0,
+                                "gyro_range_rad_s": math.radians(2000.0)}
 
 
 def _short_scenario(tmp_path, fault_t=2.0, duration=10.0):
