@@ -136,7 +136,7 @@ def add_fdi(p, default_help: str) -> None:
 
 def fdi_of(args, scenario_fdi: str) -> str:
     """``--fdi`` if given (checked), else the scenario's ``[fdi] mode``."""
-    from .controllers.spin import FDI_MODES
+    from .core.laws import FDI_MODES
     v = getattr(args, "fdi", None)
     if v is None:
         return scenario_fdi

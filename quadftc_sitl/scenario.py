@@ -138,7 +138,7 @@ def load_scenario(path: str | Path) -> Scenario:
             end = f.number("end_s", lo=ts, hi=1e6, lo_open=True)
             events.append(FaultEvent(end, motor, 0.0))
         f.done()
-    from .controllers.spin import FDI_MODES
+    from .core.laws import FDI_MODES
     fdi = t.table("fdi", {})
     fdi_mode = fdi.string("mode", "off", choices=FDI_MODES)
     fdi.done()

@@ -82,7 +82,10 @@ def test_spooled_flight_same_deterministic_channels_no_spool_left(both):
     assert res.complete
     a, _ = channels(inflight)
     b, _ = channels(spooled)
-    assert set(b) >= {t for t in a if not t.startswith("/gcs/")}
+    # the controller's "flying" STATUSTEXT goes out at its first 1 Hz wall-clock tick after it
+    # has stepped: in a 1 s lockstep flight it is there or not by the machine's speed
+    wall_timed = {"/sim/rx/STATUSTEXT"}
+    assert set(b) >= {t for t in a if not t.startswith("/gcs/") and t not in wall_timed}
     # lockstep is deterministic: the sim link's per-step messages and the controller's rows,
     # to the byte (not the raw channels: they carry the wall-clock heartbeats too)
     for topic in ("/sim/tx/HIL_STATE_QUATERNION",

@@ -4,10 +4,11 @@ The summary of such a flight from its arrays, however it was flown: in process (
 over MAVLink from the recorded rows (``logrow.FDI_FIELDS``, ``FlightLog.extra["fdi"]``:
 ``quadftc report``, tools/fdi_mavlink.py). Campaigns and tools/spin_campaign.py judge with
 ``analysis/outcome.py``'s degraded-mode criteria instead (the same thresholds over the last
-2 s, plus the rules at every step); making this summary's "kept" that verdict is still to do. Kept = over the last ``window_s`` of the flight the
-thrust axis within ``tilt_deg`` of vertical, the altitude within ``alt_band_m`` of the
-reference, the spin rate |ω| under the gyro's range (2000 deg/s), everything finite
-(docs/results.md, "Motor loss").
+2 s, plus the rules at every step); making this summary's "kept" that verdict is still to do.
+
+Kept = over the last ``window_s`` of the flight the thrust axis within ``tilt_deg`` of
+vertical, the altitude within ``alt_band_m`` of the reference, the spin rate |ω| under the
+gyro's range (2000 deg/s), everything finite (docs/results.md, "Motor loss").
 """
 from __future__ import annotations
 

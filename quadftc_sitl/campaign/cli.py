@@ -199,14 +199,17 @@ def flight_row_from_log(db, flight: int, log, scenario) -> dict:
     under campaign ``db``'s criteria."""
     from ..analysis.outcome import outcome_row
     from ..analysis.outcome import Criteria
-    from .store import Store
+    from .store import OUTCOME_COLUMNS, Store
     st = Store.open(db)
     try:
         crit = Criteria(**json.loads(st.meta()["criteria_json"]))
     finally:
         st.conn.close()
     v = scenario.vehicle
-    return outcome_row(log, crit, scenario.faults.onsets(), (v.u_min, v.u_max), scenario.dt_s)
+    row = outcome_row(log, crit, scenario.faults.onsets(), (v.u_min, v.u_max), scenario.dt_s)
+    # every outcome column, as the store holds the row: the FDI's are NULL for a flight flown
+    # without it (the only kind a 'quadftc run' MCAP is recomputed from here)
+    return {c: row.get(c) for c, _ in OUTCOME_COLUMNS}
 
 
 def verify_main(args) -> int:

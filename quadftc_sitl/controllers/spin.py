@@ -26,11 +26,8 @@ import math
 import numpy as np
 
 from ..core.feasibility import roles
+from ..core.laws import FDI_MODES  # noqa: F401  (the one list, readable without numba)
 from ..core.vehicle import Vehicle
-
-# what a flight does with the FDI (quadftc run/controller --fdi, a scenario's [fdi] mode):
-# nothing; watch and report; watch, report and fly the degraded modes (Supervisor act=True)
-FDI_MODES = ("off", "watch", "supervise")
 
 
 def reallocate(v: Vehicle, wrench, motor: int, loss: float) -> np.ndarray:

@@ -9,3 +9,9 @@ BUILTIN_TITLES = {
     "asmc": "ASMC",
     "smc": "SMC",
 }
+
+# What a flight does with the motor FDI (quadftc run/controller --fdi, a scenario's [fdi] mode,
+# a campaign's fdi): nothing; watch and report; watch, report and fly the degraded modes
+# (controllers/spin.py's Supervisor). Here, beside the laws' names, so a scenario file is read
+# without numba.
+FDI_MODES = ("off", "watch", "supervise")
