@@ -82,7 +82,7 @@ def test_spooled_flight_same_deterministic_channels_no_spool_left(both):
     assert res.complete
     a, _ = channels(inflight)
     b, _ = channels(spooled)
-    # the controller's "flying" STATUSTEXT goes out at its first 1 Hz wall-clock tick after it
+    # the controller's "flying" STATUSTEXT goes out at its first 0.2 s wall-clock tick after it
     # has stepped: in a 1 s lockstep flight it is there or not by the machine's speed
     wall_timed = {"/sim/rx/STATUSTEXT"}
     assert set(b) >= {t for t in a if not t.startswith("/gcs/") and t not in wall_timed}
