@@ -30,6 +30,7 @@ from pathlib import Path
 
 from .config import ConfigError, Table, load_toml
 from .core.faults import Disturbance, FaultEvent, FaultSchedule, N_MOTORS
+from .core.laws import FDI_MODES
 from .core.reference import AttitudeReference, AxisReference, Sine
 from .core.vehicle import Vehicle
 from .vehicle_file import DEFAULT_VEHICLE, check_plant, load_vehicle, plant_model, resolve_vehicle
@@ -138,7 +139,6 @@ def load_scenario(path: str | Path) -> Scenario:
             end = f.number("end_s", lo=ts, hi=1e6, lo_open=True)
             events.append(FaultEvent(end, motor, 0.0))
         f.done()
-    from .core.laws import FDI_MODES
     fdi = t.table("fdi", {})
     fdi_mode = fdi.string("mode", "off", choices=FDI_MODES)
     fdi.done()

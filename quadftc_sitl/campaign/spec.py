@@ -68,6 +68,7 @@ import numpy as np
 
 from ..config import ConfigError, Table, load_toml
 from ..core.faults import Disturbance, FaultEvent, FaultSchedule, N_MOTORS
+from ..core.laws import FDI_MODES
 from ..shipped import shipped_dir
 from ..scenario import Scenario, load_scenario, resolve_scenario
 from ..analysis.metrics import AXES
@@ -183,9 +184,6 @@ class Sampling:
     initial_attitude_rad: Dist
     reference_amplitude_rad: Dist
     reference_frequency_hz: Dist
-
-
-FDI_MODES = ("off", "watch", "supervise")
 
 
 @dataclass(frozen=True)

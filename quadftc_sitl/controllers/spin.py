@@ -26,7 +26,6 @@ import math
 import numpy as np
 
 from ..core.feasibility import roles
-from ..core.laws import FDI_MODES  # noqa: F401  (the one list, readable without numba)
 from ..core.vehicle import Vehicle
 
 
