@@ -454,13 +454,11 @@ class _SimClock:
         self.t += s
 
 
-def test_replay_schedule_on_a_simulated_clock(tmp_path):
-    """The schedule exactly: recorded wall spacing 40 ms at speed 4 puts frame i at
-    t0 + i * 10 ms. A 35 ms stall after frame 5 (the sender held up) does not shift the
-    frames after it: deadlines are absolute, so frames 6-8, already due, go out at once and
-    frame 9 is back on time at t0 + 90 ms (errors do not accumulate)."""
-    n, spacing_ns, speed = 20, 40_000_000, 4.0
-    path, _ = _replay_file(tmp_path, n, spacing_ns)
+def _replay_with_a_stall(tmp_path, n: int, stall_s: float):
+    """Replay ``n`` frames recorded 40 ms apart at speed 4 (one every 10 ms) on a simulated
+    clock, held up ``stall_s`` after frame 5 is sent: (ms after the first frame at which each
+    frame went out, the clock)."""
+    path, _ = _replay_file(tmp_path, n, 40_000_000)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     clk = _SimClock()
@@ -470,12 +468,22 @@ def test_replay_schedule_on_a_simulated_clock(tmp_path):
     def progress(k, log_t):
         sent_at.append(round((clk.t - t0) * 1000, 6))   # ms after the first frame
         if k == 6:
-            clk.t += 0.035
+            clk.t += stall_s
 
-    count = replay(path, f"udpout:127.0.0.1:{sock.getsockname()[1]}", speed=speed,
+    count = replay(path, f"udpout:127.0.0.1:{sock.getsockname()[1]}", speed=4.0,
                    progress=progress, clock=clk, sleep=clk.sleep)
     sock.close()
     assert count == n
+    return sent_at, clk
+
+
+def test_replay_schedule_on_a_simulated_clock(tmp_path):
+    """The schedule exactly: recorded wall spacing 40 ms at speed 4 puts frame i at
+    t0 + i * 10 ms. A 35 ms stall after frame 5 (the sender held up) does not shift the
+    frames after it: deadlines are absolute, so frames 6-8, already due, go out at once and
+    frame 9 is back on time at t0 + 90 ms (errors do not accumulate)."""
+    n = 20
+    sent_at, clk = _replay_with_a_stall(tmp_path, n, 0.035)
     stalled = 5 * 10 + 35                        # frame 5 sent at 50 ms, then a 35 ms stall
     want = [i * 10.0 for i in range(6)] + [float(stalled)] * 3 + [i * 10.0 for i in range(9, n)]
     assert sent_at == want
@@ -486,23 +494,8 @@ def test_replay_long_stall_moves_the_clock_on_instead_of_bursting(tmp_path):
     """A stall longer than the pacer's slack (0.25 s; a slow first read, a loaded machine): the
     frames after it keep their spacing from where the replay is, instead of all going out at
     once to catch up with the recorded schedule."""
-    n, spacing_ns, speed = 20, 40_000_000, 4.0
-    path, _ = _replay_file(tmp_path, n, spacing_ns)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    clk = _SimClock()
-    t0 = clk.t
-    sent_at = []
-
-    def progress(k, log_t):
-        sent_at.append(round((clk.t - t0) * 1000, 6))
-        if k == 6:
-            clk.t += 0.5                         # frame 5 at 50 ms, then 500 ms held up
-
-    count = replay(path, f"udpout:127.0.0.1:{sock.getsockname()[1]}", speed=speed,
-                   progress=progress, clock=clk, sleep=clk.sleep)
-    sock.close()
-    assert count == n
+    n = 20
+    sent_at, _ = _replay_with_a_stall(tmp_path, n, 0.5)   # frame 5 at 50 ms, then 500 ms held up
     # frame 6 was due at 60 ms and goes out at 550 ms, late by 490 ms: the clock moves on by
     # that, and every later frame keeps its 10 ms spacing after it
     assert sent_at == [i * 10.0 for i in range(6)] + [550.0 + (i - 6) * 10.0 for i in range(6, n)]

@@ -244,6 +244,18 @@ def resolve_campaign(arg: str) -> Path:
     return cand if cand.exists() else p
 
 
+def _distinct_names(t, key: str, default, choices, must: str) -> list:
+    """Key ``key`` of table ``t``: one name or a non-empty list of distinct names among
+    ``choices`` (a bare string is a list of one), else ``must`` + the choices as the error."""
+    v = t.raw(key, default)
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, list) or not v or any(x not in choices for x in v) \
+            or len(set(v)) != len(v):
+        raise t.error(key, must + ", ".join(choices), v)
+    return v
+
+
 def load_campaign(path: str | Path) -> Campaign:
     """Read and check a campaign file; errors name the file and the key."""
     from ..controllers import LAWS, presets
@@ -260,13 +272,8 @@ def load_campaign(path: str | Path) -> Campaign:
         base = load_scenario(sfile)
     except ConfigError as e:
         raise ConfigError(f"{path}: key 'scenario' = {spath!r}: {e}") from None
-    laws = t.raw("laws", list(LAWS))
-    if isinstance(laws, str):
-        laws = [laws]
-    if not isinstance(laws, list) or not laws or any(L not in LAWS for L in laws) \
-            or len(set(laws)) != len(laws):
-        raise t.error("laws", "must be a non-empty list of distinct laws among "
-                      + ", ".join(LAWS), laws)
+    laws = _distinct_names(t, "laws", list(LAWS), LAWS,
+                           "must be a non-empty list of distinct laws among ")
     preset = t.string("preset", "tuned", choices=tuple(presets()))
     pt = t.table("presets", {})
     law_presets = tuple((L, pt.string(L, preset, choices=tuple(presets()))) for L in laws
@@ -311,13 +318,8 @@ def load_campaign(path: str | Path) -> Campaign:
     ref_amp = read_dist(s, "reference_amplitude_rad", 0.0, 0.0, 1.0)
     ref_hz = read_dist(s, "reference_frequency_hz", 0.1, 0.0, 100.0)
     s.done()
-    fdi = t.raw("fdi", "off")
-    if isinstance(fdi, str):
-        fdi = [fdi]
-    if not isinstance(fdi, list) or not fdi or any(m not in FDI_MODES for m in fdi) \
-            or len(set(fdi)) != len(fdi):
-        raise t.error("fdi", "must be a mode or a list of distinct modes among "
-                      + ", ".join(FDI_MODES), fdi)
+    fdi = _distinct_names(t, "fdi", "off", FDI_MODES,
+                          "must be a mode or a list of distinct modes among ")
     from ..analysis.fdi_flight import GYRO_SIGMA_RAD_S
     noise = t.number("gyro_noise_rad_s", GYRO_SIGMA_RAD_S, lo=0.0, hi=10.0)
 
