@@ -501,6 +501,22 @@ def test_replay_long_stall_moves_the_clock_on_instead_of_bursting(tmp_path):
     assert sent_at == [i * 10.0 for i in range(6)] + [550.0 + (i - 6) * 10.0 for i in range(6, n)]
 
 
+@pytest.mark.parametrize("to", ["udpout:no.such.host.invalid:14550", "udpout:127.0.0.1:0",
+                                "nowhere-at-all"])
+def test_replay_to_a_target_it_cannot_use_is_a_one_line_error(recorded, to):
+    """A ground-station target that cannot be resolved or opened: one line naming it, exit 3
+    (unusable), no traceback, and the flight file untouched."""
+    path, _ = recorded
+    before = path.read_bytes()
+    r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "replay", str(path), "--to",
+                        to, "--speed", "1000"], capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0, r.stdout
+    assert "Traceback" not in r.stderr, r.stderr
+    lines = [x for x in r.stderr.splitlines() if x.startswith("quadftc replay:")]
+    assert len(lines) == 1 and to in lines[0], r.stderr
+    assert path.read_bytes() == before
+
+
 def test_replay_window(tmp_path, recorded):
     path, _ = recorded
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -206,12 +206,18 @@ class _UdpOut:
 
 
 def _connect(connection_string: str, source_system: int, source_component: int = 1):
-    """The replay's output: udpout as :class:`_UdpOut`, every other form pymavlink knows
-    (udpin, tcp, tcpin, serial ...) through mavutil."""
-    kind, _, rest = connection_string.partition(":")
-    host, _, port = rest.rpartition(":")
-    if kind == "udpout" and host and port.isdigit() and 0 < int(port) < 65536:
-        return _UdpOut(host, int(port))
+    """The replay's output: udpout (read as the nodes read their links,
+    ``link.transport.parse_url``) as :class:`_UdpOut`, every other form pymavlink knows (udpin,
+    tcp, tcpin, serial ...) through mavutil."""
+    from ..link.transport import EndpointError, parse_url
+    try:
+        kind, host, port = parse_url(connection_string)
+    except EndpointError:
+        kind = None   # not one of ours (a serial port, ...): mavutil's to read
+    if kind == "udpout":
+        if port == 0:   # mavutil would "send" there without a word
+            raise ValueError("udpout needs a port in 1..65535")
+        return _UdpOut(host, port)
     from pymavlink import mavutil
     return mavutil.mavlink_connection(connection_string, source_system=source_system,
                                       source_component=source_component)
@@ -224,7 +230,7 @@ class _Pacer:
     accumulate: frames already due go out at once. But never a burst to catch up with a long
     stall: a replay more than ``slack_s`` behind (the first chunks read and decoded, a loaded
     machine) moves its clock on by the lag instead, as the real-time vehicle restarts its clock
-    rather than racing (link/vehicle_node.realtime_step). ``rebased`` counts those."""
+    rather than racing (link/vehicle_node.realtime_step)."""
 
     def __init__(self, speed: float, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, min_sleep_s: float = 0.0,
@@ -233,7 +239,6 @@ class _Pacer:
         self.min_sleep_s, self.slack_s = min_sleep_s, slack_s
         self.first: int | None = None
         self.mono0 = 0.0
-        self.rebased = 0
 
     def wait(self, t_ns: int) -> None:
         """Return when the frame recorded at ``t_ns`` is due."""
@@ -245,7 +250,6 @@ class _Pacer:
             self.sleep(delay)
         elif delay < -self.slack_s:
             self.mono0 -= delay
-            self.rebased += 1
 
 
 def replay(
