@@ -963,10 +963,12 @@ def _median_spread(xs: list[float]) -> dict:
     return {"median": med, "min": xs[0], "max": xs[-1], "n": n, "all": xs}
 
 
-def whole_run(argv: list[str], source: Path | None, workdir: Path) -> dict:
+def whole_run(argv: list[str], source: Path | None, workdir: Path,
+              extra_env: dict | None = None) -> dict:
     """One ``quadftc run ...`` from the command to its exit, wall seconds, in a fresh process
-    of the package in ``source`` (today's) or of this tree."""
-    env = dict(os.environ)
+    of the package in ``source`` (today's) or of this tree (``extra_env`` added to its
+    environment)."""
+    env = dict(os.environ, **(extra_env or {}))
     env["PYTHONPATH"] = str(source if source is not None else ROOT)
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "run", *argv, "--out",
@@ -1239,11 +1241,7 @@ def profile_figures(work: Path, steps: int, rounds: int) -> dict:
             argv = [SCENARIO.stem, "--law", LAW, "--steps", str(steps), "--no-report",
                     "--quiet", "--spin-us", repr(spin)]
             plain = whole_run(argv, None, work / f"plain-{name}-{r}")
-            os.environ["QUADFTC_PROFILE"] = str(d)
-            try:
-                whole_run(argv, None, work / f"prof-out-{name}-{r}")
-            finally:
-                del os.environ["QUADFTC_PROFILE"]
+            whole_run(argv, None, work / f"prof-out-{name}-{r}", {"QUADFTC_PROFILE": str(d)})
             split = {f.name.split("-")[0]: _profile_split(f, steps) for f in d.glob("*.pstats")}
             rows.append({"split": split, "plain_wall_s": plain["wall_s"]})
         res["policies"][name] = rows
