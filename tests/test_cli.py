@@ -68,6 +68,30 @@ def test_top_level_help_and_version_in_a_fresh_interpreter():
         assert re.match(r"quadftc-sitl \S+\+g[0-9a-f]{12}", v.stdout), v.stdout
 
 
+def test_run_driver_imports_no_numba_with_a_warm_cache(tmp_path):
+    """``quadftc run --law NAME`` with the compiled cache warm: the driver (this probe's
+    process) imports no numba and no flight core; only its two children do. (A cache the
+    driver took for cold, which it was for every run until numba's index files were looked
+    for a directory down, cost each run a load of the whole core first.)"""
+    from quadftc_sitl.core.jitcache import cache_is_warm
+    from quadftc_sitl.sim import ensure_compiled
+    ensure_compiled()
+    assert cache_is_warm()
+    probe = ("import sys, runpy\n"
+             f"sys.argv = ['quadftc', 'run', 'scenario2', '--law', 'nn_anftsmc', '--steps', "
+             f"'200', '--no-report', '--gcs', 'none', '--quiet', '--out', {str(tmp_path)!r}]\n"
+             "try:\n    runpy.run_module('quadftc_sitl.cli', run_name='__main__')\n"
+             "except SystemExit as e:\n    assert e.code in (0, None), e.code\n"
+             "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'numba'\n"
+             "             or m.startswith(('quadftc_sitl.sim', 'quadftc_sitl.controllers')))\n"
+             "print('IMPORTED', bad)\n")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "IMPORTED []" in r.stdout, r.stdout[-300:]
+    assert (tmp_path / "scenario2" / "nn_anftsmc.mcap").is_file()
+
+
 def test_a_dependency_that_fails_to_import_is_named(tmp_path):
     """numba that does not import: the error names numba (exit 1), not 'invalid choice'."""
     fake = tmp_path / "numba"

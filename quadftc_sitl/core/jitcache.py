@@ -40,4 +40,4 @@ def cache_dir() -> str:
 def cache_is_warm() -> bool:
     """True if this source's cache directory holds compiled code (numba's ``*.nbi`` indexes)."""
     d = Path(cache_dir())
-    return d.is_dir() and any(d.glob("*.nbi"))
+    return d.is_dir() and any(d.rglob("*.nbi"))   # numba keeps them a level down (core_<hash>/)

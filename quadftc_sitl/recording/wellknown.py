@@ -41,7 +41,7 @@ from __future__ import annotations
 import json
 import math
 
-from ..core.wire import HOME_ALT_M, HOME_LAT_DEG, _DEG_PER_M_EAST, _DEG_PER_M_NORTH, HOME_LON_DEG
+from ..core.frames import HOME_ALT_M, HOME_LAT_DEG, _DEG_PER_M_EAST, _DEG_PER_M_NORTH, HOME_LON_DEG
 
 __all__ = ["LOG_LEVEL", "SCHEMAS", "TOPICS", "SceneView", "ned_to_world", "quat_ned_to_world"]
 
