@@ -614,9 +614,15 @@ def register(sub) -> None:
 
 def main(args) -> int:
     from ..cliargs import check_laws, check_preset, fdi_of, figures_of, laws_of, scenario_of
-    from ..controllers import LAWS
-    laws = tuple(laws_of(args, LAWS))
-    check_laws(laws)
+    from ..core.laws import BUILTIN_TITLES
+    if args.law and all(x in BUILTIN_TITLES for x in args.law):
+        # built-in names need no registry: it imports numba (~0.4-0.8 s of CPU here that the
+        # two children, starting at the same time, would wait for on two cores)
+        laws = tuple(args.law)
+    else:
+        from ..controllers import LAWS
+        laws = tuple(laws_of(args, LAWS))
+        check_laws(laws)
     check_preset(args.preset)
     fdi_of(args, "off")   # a bad --fdi is refused before anything starts
     scenario = scenario_of(args)
