@@ -4,6 +4,9 @@
   spool derived after the flight gives every channel of the in-flight file, message for message;
 * a flight recorded the default way (spooled) holds the same deterministic channels as one
   decoded in flight, and no spool is left behind;
+* the spool derived while the flight flies (the default: a trailing thread at nice 19) gives
+  what it gives derived after the flight, message for message; the trailing merge fed the
+  files piece by piece in any order gives the one-shot merge;
 * a ``quadftc run`` killed with SIGKILL while flying loses at most the last second, and
   ``log recover`` rebuilds the decoded channels from the spool.
 """
@@ -61,6 +64,84 @@ def both(tmp_path_factory):
         rec.close()
     spooled, _ = fly(d, path, inline=False, keep_spool=False, name="spooled")
     return mcap, derived, spooled
+
+
+def _derived(spool, out, sc):
+    rec = FlightRecorder(out, motors=motors_of(sc.vehicle))
+    try:
+        derive(spool, rec)
+    finally:
+        rec.close()
+    return out
+
+
+def test_derived_while_flying_equals_derived_after(tmp_path):
+    path = write_scenario(tmp_path, duration=1.0)
+    mcap, sc = fly(tmp_path, path, inline=False, keep_spool=True, name="trail")
+    after = _derived(spool_dir(mcap), tmp_path / "after.mcap", sc)
+    a, sa = channels(mcap)
+    b, sb = channels(after)
+    assert set(a) == set(b) and "/controller/internals" in a
+    for topic in a:
+        assert a[topic] == b[topic], topic
+        assert sa[topic] == sb[topic], topic
+    with open(mcap, "rb") as f:
+        st = {m.name: m.metadata for m in make_reader(f).iter_metadata()}["quadftc.link.stats"]
+    # how much was done while flying depends on the machine (none if no core was ever idle)
+    assert int(st["derive_trailed"]) >= 0 and float(st["derive_s"]) >= 0
+
+
+def test_trailing_merge_fed_piecewise_equals_one_shot(both, tmp_path):
+    """The Deriver over files that grow in random pieces (records cut anywhere, the sources
+    appended in random order, the driver's bound its next record's time as the run gives it)
+    emits exactly the one-shot merge."""
+    import random
+
+    from quadftc_sitl.link.transport import REC_HEADER
+    from quadftc_sitl.recording.spool import SOURCES, Deriver
+    inflight, _, _ = both
+    src = spool_dir(inflight)
+    sc = load_scenario(inflight.parents[1] / "robust.toml")
+    one = _derived(src, tmp_path / "one.mcap", sc)
+    data = {s: (src / f"{s}.rec").read_bytes() for s in SOURCES}
+    walls = {}
+    for s, b in data.items():   # (offset, wall) of every record, for the driver's bound
+        off, out = 0, []
+        while off + REC_HEADER.size <= len(b):
+            *_, wall, ln = REC_HEADER.unpack_from(b, off)
+            out.append((off, wall))
+            off += REC_HEADER.size + ln
+        walls[s] = out
+    assert all(walls.values())
+    for seed in (1, 2):
+        rng = random.Random(seed)
+        d = tmp_path / f"grow{seed}"
+        d.mkdir()
+        files = {s: open(d / f"{s}.rec", "wb", buffering=0) for s in SOURCES}
+        pos = dict.fromkeys(SOURCES, 0)
+        rec = FlightRecorder(tmp_path / f"piecewise{seed}.mcap", motors=motors_of(sc.vehicle))
+        der = Deriver(d, rec)
+        emitted = 0
+        while any(pos[s] < len(data[s]) for s in SOURCES):
+            s = rng.choice([s for s in SOURCES if pos[s] < len(data[s])])
+            n = rng.randint(1, 4000)
+            files[s].write(data[s][pos[s]:pos[s] + n])
+            pos[s] = min(len(data[s]), pos[s] + n)
+            nxt = [w for o, w in walls["driver"] if o >= pos["driver"]]
+            bounds = {"driver": nxt[0]} if nxt and rng.random() < 0.8 else {}
+            der.read(closed=set(), bounds=bounds)
+            emitted += der.emit()
+        for f in files.values():
+            f.close()
+        der.read()
+        emitted += der.emit()
+        rec.close()
+        assert emitted > 1000
+        a, sa = channels(one)
+        b, sb = channels(tmp_path / f"piecewise{seed}.mcap")
+        assert set(a) == set(b)
+        for topic in a:
+            assert a[topic] == b[topic], (seed, topic)
 
 
 def test_derived_after_the_flight_equals_decoded_in_flight(both):

@@ -23,6 +23,7 @@ at once, before this process imports anything heavy; the phases' wall times are 
 from __future__ import annotations
 
 import json
+import os
 import platform
 import signal
 import socket
@@ -60,6 +61,8 @@ INTERRUPTED = threading.Event()
 # compile after all (a cache it cannot read: 17-26 s on a quiet 2-core machine, 35-100 s seen
 # loaded). A node that dies is reported at once, whatever the limit.
 READY_TIMEOUT_S = 300.0
+# the trailing derive reads the spool this often (s): a few hundred records each time
+TRAIL_INTERVAL_S = 0.01
 
 
 class RecorderSink:
@@ -70,7 +73,7 @@ class RecorderSink:
     ``inline``: decoded into the FlightRecorder as they arrive (``--live`` serves what it
     decodes; a test records both ways at once to compare them)."""
 
-    def __init__(self, rec, spool=None, inline: bool = True):
+    def __init__(self, rec, spool=None, inline: bool = True, trail: bool = True):
         self.rec = rec
         self.lock = threading.Lock()
         self.sim_ns = 0
@@ -82,17 +85,54 @@ class RecorderSink:
         self.inline = inline or spool is None
         self.spools: dict = {}
         self.derive_s = 0.0
+        self.closed: set[str] = set()   # sources that will write no more (collector at EOF)
+        self.deriver = None
+        self.trail = trail and not self.inline   # derive while flying, at the lowest priority
+        self.trailed = 0                         # records derived while flying
+        self._trailer: threading.Thread | None = None
+        self._finishing = threading.Event()
         if spool is not None:
             from ..recording.spool import SpoolFile
             self.spools = {p: SpoolFile(Path(spool) / f"{p}.rec")
                            for p in ("vehicle", "controller", "driver")}
 
-    def frame(self, link: int, direction: int, data: bytes, sim_ns: int, wall_ns: int) -> None:
+    def frame(self, link: int, direction: int, data: bytes, sim_ns: int,
+              wall_ns: int | None = None) -> None:
         with self.lock:
+            if wall_ns is None:   # stamped under the lock: the trailing derive's bound (below)
+                wall_ns = time.time_ns()
             if self.spools:
                 self.spools["driver"].record(K_FRAME, link, direction, sim_ns, wall_ns, data)
             if self.inline:
                 self.rec.frame(LINKS[link], DIRS[direction], data, sim_ns, wall_ns)
+
+    def start(self) -> None:
+        """Start deriving the spool while the flight flies (``trail``): a thread at the lowest
+        CPU priority (nice 19), so it takes the core the lockstep pair leaves idle (the two
+        processes answer each other: one of them waits at any time) and never one they want;
+        what it has not done when the flight ends, :meth:`derive` does."""
+        if not self.trail or self.spool_dir is None:
+            return
+        from ..recording.spool import Deriver
+        self.deriver = Deriver(self.spool_dir, self.rec)
+        self._trailer = threading.Thread(target=self._trail, name="derive-trailing",
+                                         daemon=True)
+        self._trailer.start()
+
+    def _trail(self) -> None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)   # this thread only
+        except (OSError, AttributeError):
+            pass
+        d = self.deriver
+        try:
+            while not self._finishing.wait(TRAIL_INTERVAL_S):
+                with self.lock:   # whole records only: the collectors append under this lock
+                    d.read(closed=set(self.closed), bounds={"driver": time.time_ns()})
+                self.trailed += d.emit()
+        except Exception as e:   # the spool stays; derive() says so
+            self.errors.append(f"deriving while flying: {e!r}")
+            self.deriver = None
 
     def derive(self) -> None:
         """The spool into the FlightRecorder (decoded channels, Foxglove channels), then the
@@ -104,8 +144,18 @@ class RecorderSink:
         if not self.inline:
             from ..recording.spool import derive
             t0 = time.perf_counter()
-            with self.lock:
-                derive(self.spool_dir, self.rec)
+            if self._trailer is not None:
+                self._finishing.set()
+                self._trailer.join()
+                if self.deriver is None:   # failed while flying: keep the spool for recover
+                    self.keep_spool = True
+                    raise RuntimeError("; ".join(self.errors[-1:]))
+                with self.lock:
+                    self.deriver.read()   # every source finished: the rest, in the same order
+                self.deriver.emit()
+            else:
+                with self.lock:
+                    derive(self.spool_dir, self.rec)
             self.derive_s = time.perf_counter() - t0
         if not getattr(self, "keep_spool", False):
             import shutil
@@ -123,7 +173,7 @@ class SinkTap(Tap):
         key = (link, direction)
         self.counts[key] = self.counts.get(key, 0) + 1
         if self.frames:
-            self.sink.frame(link, direction, data, self.sink.sim_ns, time.time_ns())
+            self.sink.frame(link, direction, data, self.sink.sim_ns)
 
 
 class Collector(threading.Thread):
@@ -179,6 +229,7 @@ class Collector(threading.Thread):
         finally:
             self.cpu_s = time.thread_time()   # this thread's CPU: the recorder's cost
             with sink.lock:
+                sink.closed.add(self.process)
                 sink.hello_event.notify_all()
 
 
@@ -220,6 +271,7 @@ class Flight:
     # --live, which serves what it decodes); keep_spool: also keep the raw spool (tests)
     inline = False
     keep_spool = False
+    trail = True   # derive the spool while flying, at nice 19 (False: all of it after the flight)
     spin_by_process = None   # lockstep busy-poll per process, µs (default: spin_us for both)
     controller_args: tuple = ()   # more flags for the controller (tools/fdi_mavlink.py: --px4's
     # --alt-source)
@@ -371,7 +423,7 @@ class Flight:
         inline = self.inline or self.live is not None
         spool = open_spool(path) if (not inline or self.keep_spool) and self.record != "off" \
             else None
-        self.sink = RecorderSink(rec, spool, inline)
+        self.sink = RecorderSink(rec, spool, inline, trail=self.trail)
         self.sink.keep_spool = self.keep_spool
         driver = None
         try:
@@ -383,6 +435,7 @@ class Flight:
                 c = Collector(sock, process, self.sink)
                 c.start()
                 self.collectors.append(c)
+            self.sink.start()
             self._mark("recorder_open")
             urls = self._wait_hello("vehicle")["urls"]
             self._mark("vehicle_ready")
@@ -481,7 +534,8 @@ class Flight:
                              "frames_recorded": self.driver_frames_recorded},
                   "run": self.result,
                   "collector_cpu_s": {c.process: round(c.cpu_s, 4) for c in self.collectors},
-                  "derive_s": round(self.sink.derive_s, 4),
+                  "derive_s": round(self.sink.derive_s, 4),   # after the flight
+                  "derive_trailed": self.sink.trailed,        # records derived while flying
                   "timing": self.timing,
                   "errors": self.sink.errors,
                   "exit_codes": {k: p.returncode for k, p in self.procs.items()}}

@@ -9,22 +9,28 @@ not yet sent (their tap flushes every 20 ms).  That costs the driver a header wa
 (~0.3 µs) instead of a decode, a JSON encoding and an MCAP write per frame (~50 µs per step in
 all), so the recorder no longer competes with the two lockstep processes for the two cores.
 
-After the flight (and on Ctrl-C/SIGTERM), :func:`derive` replays the spool, merged in wall-clock
-order, through the same :class:`~.recorder.FlightRecorder` calls the live path makes (raw frame,
-its decoded JSON message, the Foxglove channels, the per-step rows), so the finished file is
-what it was when everything was decoded in flight; then the spool is removed.  After a crash,
-``quadftc log recover FLIGHT.mcap`` finds the spool next to the file and does the same
+While the flight flies, a thread of the driver at the lowest CPU priority (nice 19,
+``app/run.py`` ``RecorderSink.start``) follows the spool with a :class:`Deriver`: it applies
+each record as soon as its place in the merge is settled, through the same
+:class:`~.recorder.FlightRecorder` calls the live path makes (raw frame, its decoded JSON
+message, the Foxglove channels, the per-step rows). The lockstep pair answer each other, so
+one of them waits at any time and a core is idle unless they spin through their waits; that
+core is what the thread gets, and the kernel gives it nothing a process at normal priority
+wants. After the flight (and on Ctrl-C/SIGTERM) the rest is derived the same way, and the
+finished file is what it was when everything was decoded in flight (every record in the same
+merged order either way: ``tests/test_recording_spool.py``); then the spool is removed.  After
+a crash, ``quadftc log recover FLIGHT.mcap`` finds the spool next to the file and derives it
+all into a new file
 (:func:`recover_with_spool`).
 """
 from __future__ import annotations
 
-import heapq
 import json
 import os
 import shutil
 import struct
+from collections import deque
 from pathlib import Path
-from typing import Iterator
 
 from ..logrow import INTERNALS_TOPIC
 
@@ -72,24 +78,6 @@ def open_spool(mcap_path) -> Path:
     return d
 
 
-def read_records(path) -> Iterator[tuple]:
-    """(kind, link, direction, sim_ns, wall_ns, payload) of every whole record; a record cut
-    short by a crash (the file's tail) is left out."""
-    t = _stream()
-    hdr = t.REC_HEADER
-    hl = hdr.size
-    with open(path, "rb") as f:
-        buf = f.read()
-    off, n = 0, len(buf)
-    unpack = hdr.unpack_from
-    while n - off >= hl:
-        kind, link, d, sim_ns, wall_ns, ln = unpack(buf, off)
-        if n - off - hl < ln:
-            break
-        yield kind, link, d, sim_ns, wall_ns, buf[off + hl:off + hl + ln]
-        off += hl + ln
-
-
 class RecordApplier:
     """Writes one source's records into a FlightRecorder: the single place that knows what each
     record kind becomes in the MCAP (used while flying with ``--live``, and by :func:`derive`).
@@ -133,30 +121,114 @@ class RecordApplier:
         self.template = internals_row(fields)
 
 
+class Deriver:
+    """The spool into a FlightRecorder in the merged order: records of all sources by wall
+    time, ties by source (``SOURCES`` order), each source in its own order (what
+    ``heapq.merge`` of the three files gives).  The files may still be growing: :meth:`read`
+    takes what has been appended since the last call (whole records only) and :meth:`emit`
+    applies every record whose place in the merge is already settled, i.e. that no source
+    still open can precede.  A source's future records are no earlier than its ``bound``:
+    the wall time of its last record read (each process stamps its records from its own
+    clock, in order), or what the caller knows (the run driver's own records are stamped
+    under the lock it reads them under, so "now" bounds them).  Over finished files,
+    ``read(); emit(final=True)`` is the whole merge at once (:func:`derive`)."""
+
+    def __init__(self, directory, rec):
+        from .topics import FAULTS_SCHEMA, FAULTS_TOPIC
+        t = _stream()
+        self.K_HELLO, self.K_STATS = t.K_HELLO, t.K_STATS
+        self.hl, self.unpack = t.REC_HEADER.size, t.REC_HEADER.unpack_from
+        rec.declare_json(FAULTS_TOPIC, FAULTS_SCHEMA)   # as quadftc run does before a flight
+        self.dir = Path(directory)
+        n = len(SOURCES)
+        self.files: list = [None] * n
+        self.tails = [bytearray() for _ in range(n)]
+        self.pending = [deque() for _ in range(n)]
+        self.bound: list[int | None] = [None] * n
+        self.closed = [False] * n
+        self.appliers = [RecordApplier(rec) for _ in range(n)]
+        self.hello: dict = {}
+        self.stats: dict = {}
+        self.records = 0
+
+    def read(self, closed=None, bounds=None) -> None:
+        """Take the new whole records of every source; ``closed``: names of sources that will
+        write no more (all of them if None); ``bounds``: {name: wall_ns} lower bounds of
+        sources' future records."""
+        hl, unpack = self.hl, self.unpack
+        for i, src in enumerate(SOURCES):
+            if self.closed[i]:
+                continue
+            f = self.files[i]
+            if f is None:
+                p = self.dir / f"{src}.rec"
+                if p.exists():
+                    f = self.files[i] = open(p, "rb", buffering=0)
+            if f is not None:
+                new = f.readall()
+                if new:
+                    buf = self.tails[i]
+                    buf += new
+                    off, n = 0, len(buf)
+                    out = self.pending[i]
+                    while n - off >= hl:
+                        kind, link, d, sim_ns, wall_ns, ln = unpack(buf, off)
+                        if n - off - hl < ln:
+                            break
+                        out.append((kind, link, d, sim_ns, wall_ns, bytes(buf[off + hl:off + hl + ln])))
+                        off += hl + ln
+                    del buf[:off]
+                    if out:
+                        self.bound[i] = out[-1][4]
+            if bounds and src in bounds:
+                b = bounds[src]
+                self.bound[i] = b if self.bound[i] is None else max(self.bound[i], b)
+            if closed is None or src in closed:
+                # a record cut short by a crash (the file's tail) is left out
+                self.closed[i] = True
+                if f is not None:
+                    f.close()
+
+    def emit(self) -> int:
+        """Apply every settled record; returns how many went into the recording."""
+        pending, closed, bound = self.pending, self.closed, self.bound
+        n0 = self.records
+        nsrc = len(SOURCES)
+        while True:
+            best = None
+            for i in range(nsrc):
+                if pending[i]:
+                    key = (pending[i][0][4], i)
+                    if best is None or key < best:
+                        best = key
+            if best is None:
+                break
+            for j in range(nsrc):   # a source still open with nothing read may come first
+                if not pending[j] and not closed[j] and (bound[j] is None or (bound[j], j) < best):
+                    return self.records - n0
+            i = best[1]
+            r = pending[i].popleft()
+            kind = r[0]
+            if kind == self.K_HELLO:
+                self.hello[SOURCES[i]] = json.loads(r[5])
+            elif kind == self.K_STATS:
+                self.stats[SOURCES[i]] = json.loads(r[5])
+            elif self.appliers[i].apply(*r):
+                self.records += 1
+        return self.records - n0
+
+    def summary(self) -> dict:
+        return {"records": self.records, "hello": self.hello, "stats": self.stats}
+
+
 def derive(directory, rec) -> dict:
-    """Replay a spool directory into ``rec`` (records of all sources merged by wall time, each
-    source in its own order). Returns {"records": n, "hello": {...}, "stats": {...}}: the
-    children's hello and stats records, which are not MCAP messages."""
-    from .topics import FAULTS_SCHEMA, FAULTS_TOPIC
-    t = _stream()
-    rec.declare_json(FAULTS_TOPIC, FAULTS_SCHEMA)   # as quadftc run does before a flight
-    directory = Path(directory)
-    streams, appliers = [], {}
-    for i, src in enumerate(SOURCES):
-        p = directory / f"{src}.rec"
-        if p.exists():
-            appliers[i] = RecordApplier(rec)
-            streams.append(((r[4], i, r) for r in read_records(p)))
-    hello, stats, n = {}, {}, 0
-    for _, i, r in heapq.merge(*streams):   # (wall_ns, source, record): by time, then source
-        kind = r[0]
-        if kind == t.K_HELLO:
-            hello[SOURCES[i]] = json.loads(r[5])
-        elif kind == t.K_STATS:
-            stats[SOURCES[i]] = json.loads(r[5])
-        elif appliers[i].apply(*r):
-            n += 1
-    return {"records": n, "hello": hello, "stats": stats}
+    """Replay a (finished) spool directory into ``rec``, merged as :class:`Deriver` says.
+    Returns {"records": n, "hello": {...}, "stats": {...}}: the children's hello and stats
+    records, which are not MCAP messages."""
+    d = Deriver(directory, rec)
+    d.read()
+    d.emit()
+    return d.summary()
 
 
 def recover_with_spool(path, out):
