@@ -100,6 +100,8 @@ SOURCE_NAMES = {"baro": "barometer", "gps": "GPS", "truth": "ground truth"}
 
 
 class Px4Autopilot(NodeBase):
+    spin_s = 0.0   # lockstep busy-poll before blocking in each wait (controller --spin-us)
+
     def __init__(self, scenario, law: str, preset: str, url: str, state: str = "estimate",
                  alt_source: str = "auto", rate_hz: float | None = None, tau_s: float = 5.0,
                  quiet: bool = False, tap: Tap | None = None, record_internals: bool = True,
@@ -192,6 +194,7 @@ class Px4Autopilot(NodeBase):
                                connect_timeout_s=0.0)
         except OSError:
             return False
+        self.ep.spin_s = self.spin_s   # busy-poll before blocking, as the UDP controller
         self.connections += 1
         self.heartbeat()
         # ground truth: 5000 us as PX4 asks (it only logs it); every frame when the law flies
@@ -490,6 +493,7 @@ def main(args) -> int:
     except ValueError as e:
         print(f"quadftc controller: {e}", file=sys.stderr)
         return 2
+    node.spin_s = max(0.0, getattr(args, "spin_us", 0.0)) * 1e-6   # quadftc run's --spin-us
     tap.record(K_HELLO, 0, json.dumps({"process": "controller",
                                        "urls": {"sim": args.px4}}).encode())
     tap.flush()
