@@ -613,6 +613,7 @@ def flight_child(spec: dict) -> dict:
     res["errors"] = st.get("errors", [])
     res["collector_cpu_s"] = st.get("collector_cpu_s", {})   # the recorder's CPU, per child
     res["derive_s"] = st.get("derive_s", 0.0)
+    res["derive_trail_cpu_s"] = st.get("derive_trail_cpu_s", 0.0)
     res["timing"] = st.get("timing", {})
     if live is not None:
         res["live"] = live.stats()
@@ -865,10 +866,12 @@ def rows(res: dict) -> list[tuple]:
 
 
 def _recorder_us_per_step(x: dict) -> float:
-    """CPU of the run process's collector threads (the recorder) per step, µs: a figure that
-    the machine's load changes much less than steps/s."""
+    """CPU of the run process's recorder per step while flying, µs (its collector threads and
+    the thread deriving the spool at nice 19 on the core the lockstep pair leaves idle): a
+    figure that the machine's load changes much less than steps/s."""
     steps = x.get("steps_per_s", 0) * x.get("wall_s", 0)
-    return sum(x.get("collector_cpu_s", {}).values()) * 1e6 / steps if steps else 0.0
+    cpu = sum(x.get("collector_cpu_s", {}).values()) + x.get("derive_trail_cpu_s", 0.0)
+    return cpu * 1e6 / steps if steps else 0.0
 
 
 def foxglove_rows(res: dict) -> list[tuple]:
@@ -1048,6 +1051,8 @@ def px4_scenario(directory: Path, rate_hz: float = 250.0) -> Path:
     return path
 
 
+WHOLE_RUN_SPINS = (0.0, 200.0, 5000.0)   # quadftc run --spin-us, both processes
+
 SPIN_POLICIES = {   # (vehicle, controller) busy-poll before blocking, µs
     "block/block": (0.0, 0.0),
     "spin200/spin200": (200.0, 200.0),
@@ -1121,6 +1126,11 @@ def run_figures(work: Path, rounds: int, quick: bool, today: str | None,
             x = again(replay_window, mcap, src, a, b, speed=2.0)
             add(f"{name}:replay_first_frame_s", x["first_frame_s"])
             add(f"{name}:replay_pace", x["sending_s"] / x["window_wall_s"])
+        for spin in WHOLE_RUN_SPINS:   # the whole run per spin policy (this tree): the
+            # spool is derived while flying only on a core the lockstep pair leaves idle
+            add(f"spin:{spin:g}:run_flight_s", again(
+                whole_run, full_args + ["--spin-us", repr(spin)], None,
+                work / f"wspin-{spin:g}")["wall_s"])
         for pol, (v, c) in SPIN_POLICIES.items():
             for rec in ("off", "vehicle"):
                 x = again(lockstep, SCENARIO, work, rec, max(1000, loop_steps // 4),
@@ -1186,6 +1196,9 @@ def run_table(res: dict) -> str:
     if res.get("retries"):
         lines.append(f"flights flown again after a failure: {len(res['retries'])} "
                      f"({res['retries'][0]})")
+    lines.append(f"whole {dur:g} s run per --spin-us (both processes), this tree, s: " + ", ".join(
+        f"{spin:g} us {cell(f'spin:{spin:g}:run_flight_s', '{:.2f}')}" for spin in WHOLE_RUN_SPINS
+        if f"spin:{spin:g}:run_flight_s" in f))
     lines.append("spin policy (vehicle/controller), this tree, steps/s: unrecorded | recorded")
     for pol in SPIN_POLICIES:
         lines.append(f"  {pol:<20} {cell(f'spin:{pol}:off'):>24} | "

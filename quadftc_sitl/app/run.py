@@ -89,6 +89,7 @@ class RecorderSink:
         self.deriver = None
         self.trail = trail and not self.inline   # derive while flying, at the lowest priority
         self.trailed = 0                         # records derived while flying
+        self.trail_cpu_s = 0.0
         self._trailer: threading.Thread | None = None
         self._finishing = threading.Event()
         if spool is not None:
@@ -133,6 +134,8 @@ class RecorderSink:
         except Exception as e:   # the spool stays; derive() says so
             self.errors.append(f"deriving while flying: {e!r}")
             self.deriver = None
+        finally:
+            self.trail_cpu_s = time.thread_time()   # this thread's CPU (on the idle core)
 
     def derive(self) -> None:
         """The spool into the FlightRecorder (decoded channels, Foxglove channels), then the
@@ -536,6 +539,7 @@ class Flight:
                   "collector_cpu_s": {c.process: round(c.cpu_s, 4) for c in self.collectors},
                   "derive_s": round(self.sink.derive_s, 4),   # after the flight
                   "derive_trailed": self.sink.trailed,        # records derived while flying
+                  "derive_trail_cpu_s": round(self.sink.trail_cpu_s, 4),   # ... and its CPU
                   "timing": self.timing,
                   "errors": self.sink.errors,
                   "exit_codes": {k: p.returncode for k, p in self.procs.items()}}
