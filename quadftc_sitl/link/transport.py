@@ -274,23 +274,6 @@ class Endpoint:
         self.send_bytes(buf, sim_ns)
         return buf
 
-    def send_all(self, msgs, sim_ns: int) -> None:
-        """``send`` each of ``msgs`` in one write (PX4's TCP link: one sensor frame is several
-        messages; written one by one, each goes out as its own segment with TCP_NODELAY and
-        wakes the reader for a partial frame). On UDP each message is still its own datagram."""
-        if not self.stream:
-            for m in msgs:
-                self.send(m, sim_ns)
-            return
-        mav = self.mav
-        bufs = []
-        for m in msgs:
-            bufs.append(m.pack(mav))
-            mav.seq = (mav.seq + 1) & 255
-        if self.send_bytes(b"".join(bufs), sim_ns, tap=False):
-            for b in bufs:   # recorded frame by frame, as sent
-                self.tap.frame(self.link, TX, sim_ns, b)
-
     def send_fields(self, msgid: int, args, sim_ns: int) -> bytes | None:
         """``send(cls(*args))`` for the sim link's per-step messages, the same bytes without
         building the message object (``fastmav``); pymavlink when it would sign."""
@@ -303,7 +286,7 @@ class Endpoint:
         self.send_bytes(buf, sim_ns)
         return buf
 
-    def send_bytes(self, buf: bytes, sim_ns: int, tap: bool = True) -> bool:
+    def send_bytes(self, buf: bytes, sim_ns: int) -> bool:
         try:
             if self.stream:
                 if self.sock is None:
@@ -324,8 +307,7 @@ class Endpoint:
             if self.stream and e.errno in (errno.EPIPE, errno.ECONNRESET):
                 self._drop_tcp()
             return False
-        if tap:
-            self.tap.frame(self.link, TX, sim_ns, buf)
+        self.tap.frame(self.link, TX, sim_ns, buf)
         return True
 
     # -- receiving --------------------------------------------------------------------------
