@@ -48,7 +48,8 @@ FDI_FIELDS = (
      lambda s, w, z: (s.fdi.loss,)),
     ("fdi_onset_s", 1, True, "when the declared fault began, as estimated (s; 0: none)",
      lambda s, w, z: (s.fdi.onset_s if s.fdi.motor else 0.0,)),
-    ("fdi_mode", 1, True, "supervisor: 0 nominal, 1 reallocated, 2 relaxed hover (yaw free)",
+    ("fdi_mode", 1, True, "supervisor: 0 nominal, 1 reallocated, 2 relaxed hover (yaw free), "
+     "3 de-spin after a hand-back",
      lambda s, w, z: (s.mode,)),
     ("body_rates", 3, False, "body rates p, q, r the FDI saw (rad/s, FLU): the spin rate",
      lambda s, w, z: w),

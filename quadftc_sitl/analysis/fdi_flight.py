@@ -75,7 +75,7 @@ def fly_fdi(scenario: Scenario, law: str = "smc", preset: str = "tuned", steps: 
     fc = build_controller(scenario, law, preset)
     plant = build_plant(scenario)
     sup = Supervisor(v, scenario.dt_s, act=supervise, spin_settings=spin_settings,
-                     **fdi_settings)
+                     controller=fc, **fdi_settings)
     fdi = sup.fdi
     rng = np.random.default_rng(seed)
     out = FdiFlight(np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)),

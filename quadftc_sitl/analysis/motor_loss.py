@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 SPIN_MAX_RAD_S = math.radians(2000.0)
-MODES = {0: "nominal", 1: "reallocated", 2: "relaxed hover"}
+MODES = {0: "nominal", 1: "reallocated", 2: "relaxed hover", 3: "de-spin"}
 
 
 def judge_motor_loss(t, altitude, attitude, rates, declared, onset: float, z_ref: float,

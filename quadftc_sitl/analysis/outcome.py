@@ -20,9 +20,13 @@ file; controllers/spin.py): at the steps where the supervisor had declared the r
   for 0.3-0.5 s on px4_sih_spin, docs/results.md) before the spin settles;
 * ``altitude``: |altitude - reference| exceeds ``altitude_band_m`` at a judged time;
 
-and on every step of such a flight (whatever the mode) ``spin rate``: some body rate the gyro
-reported reached its full scale ``gyro_range_rad_s`` (a gyro at its rail no longer measures the
-spin), and ``non-finite`` covers the rates and the altitude as well. A flight that ended before
+at every other step (nominal, reallocated, and the de-spin after a hand-back, mode 3) the
+full-attitude rules hold, the error taken against the reference the flight controller was
+tracking: after a hand-back from the relaxed hover its yaw reference starts at the heading the
+spin left and de-spins at a bounded rate (controllers/spin.py, YawHandback), and the yaw is
+judged against that; and on every step of such a flight (whatever the mode) ``spin rate``:
+some body rate the gyro reported reached its full scale ``gyro_range_rad_s`` (a gyro at its
+rail no longer measures the spin), and ``non-finite`` covers the rates and the altitude as well. A flight that ended before
 its duration (a state the wire could not carry, a non-finite state) is lost at its last step.
 
 Otherwise it **kept control**. Being lost is final: the row describes the flight up to and

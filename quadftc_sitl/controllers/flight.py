@@ -156,6 +156,10 @@ class FlightController:
         self.u = np.zeros(4)
         self._err = np.zeros(3)
         self.lead = np.zeros(4)          # lag_compensate_into's state
+        # None, or t -> (Δψ, Δψ', Δψ''): added to the reference's yaw, set by a supervisor
+        # handing back after the relaxed hover (controllers/spin.py, YawHandback); the error
+        # (Step.error, what campaigns judge) is then against the shifted reference
+        self.yaw_shift = None
         self._flight_output = entry(flight_output, self.const, self.obs, self._ref, self._tau,
                                     self._wrench, self.u, self._err, key=FlightController)
 
@@ -182,6 +186,7 @@ class FlightController:
         self.law.reset()
         self.lead[:] = 0.0
         self.last = None
+        self.yaw_shift = None
 
     def update(self, obs: Observation) -> tuple[float, float, float, float]:
         o = self.obs
@@ -195,6 +200,11 @@ class FlightController:
         """One step from ``self.obs`` (filled by the caller, core.wire O_* layout)."""
         obs, ref, tau = self.obs, self._ref, self._tau
         self._reference_into(self.ref_offsets, self.ref_sines, obs[0], ref)
+        if self.yaw_shift is not None:
+            d, dd, ddd = self.yaw_shift(obs[0])
+            ref[2] += d
+            ref[5] += dd
+            ref[8] += ddd
         law = self.law
         if law.compiled:
             law.step_arrays(obs, ref, tau)

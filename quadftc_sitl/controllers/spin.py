@@ -25,16 +25,40 @@ import math
 
 import numpy as np
 
-from ..core.feasibility import roles
+from ..core.feasibility import full_attitude_bound, roles
 from ..core.vehicle import Vehicle
 
 
-def reallocate(v: Vehicle, wrench, motor: int, loss: float) -> np.ndarray:
-    """u = (A diag(1 - s))⁻¹ wrench with the loss ``s`` on ``motor`` alone, saturated."""
+def reallocate(v: Vehicle, wrench, motor: int, loss: float, yaw_last: bool = False) -> np.ndarray:
+    """u = (A diag(1 - s))⁻¹ wrench with the loss ``s`` on ``motor`` alone, saturated.
+
+    ``yaw_last`` (the de-spin after a hand-back): where the exact solution leaves the motors'
+    range, the yaw torque is scaled down (to zero at most) until thrust, roll and pitch fit,
+    as PX4's mixer desaturates (ControlAllocationSequentialDesaturation: roll, pitch and
+    thrust first, yaw last); what still does not fit is clipped. Not for the nominal law's
+    wrench: on a complete loss at hover (the ~30 ms of reallocation before the relaxed hover)
+    it cost up to 0.5 m more altitude (docs/relaxed_hover.md)."""
     a = v.mixer_matrix()
-    u = np.linalg.solve(a, np.asarray(wrench, dtype=float))
-    u[motor - 1] /= max(1.0 - loss, 0.05)
-    return np.clip(u, v.u_min, v.u_max)
+    w = np.asarray(wrench, dtype=float)
+    if not yaw_last:
+        u = np.linalg.solve(a, w)
+        u[motor - 1] /= max(1.0 - loss, 0.05)
+        return np.clip(u, v.u_min, v.u_max)
+    u0 = np.linalg.solve(a, np.array([w[0], w[1], w[2], 0.0]))
+    dz = np.linalg.solve(a, np.array([0.0, 0.0, 0.0, w[3]]))
+    eff = max(1.0 - loss, 0.05)
+    u0[motor - 1] /= eff
+    dz[motor - 1] /= eff
+    k = 1.0
+    if (u0 >= v.u_min).all() and (u0 <= v.u_max).all():
+        for ui, di in zip(u0, dz):     # the largest k in [0, 1] that keeps u0 + k dz in range
+            if ui + di > v.u_max:
+                k = min(k, (v.u_max - ui) / di)
+            elif ui + di < v.u_min:
+                k = min(k, (v.u_min - ui) / di)
+    else:
+        k = 0.0
+    return np.clip(u0 + k * dz, v.u_min, v.u_max)
 
 
 class SpinHover:
@@ -96,6 +120,46 @@ class SpinHover:
         return np.clip(u, v.u_min, v.u_max)
 
 
+class YawHandback:
+    """The yaw reference the nominal law is handed back after the relaxed hover.
+
+    The spin has left the heading anywhere, many turns from the reference, and the body turning
+    at the spin rate. As PX4's yaw stick handling (``StickYaw``: the yaw-rate setpoint through a
+    slew-rate limit, the heading setpoint taken from the current yaw when the rotation stops):
+    the reference starts at the vehicle's heading and yaw rate at hand-back, its yaw rate
+    slewed to the reference's own at ``accel_rad_s2`` (the de-spin), then the heading held where
+    the de-spin ends. Returned as an offset to the scenario's yaw reference, ``t -> (Δψ, Δψ',
+    Δψ'')``, so that a yaw reference that moves keeps moving (FlightController.yaw_shift)."""
+
+    def __init__(self, t0: float, yaw: float, yaw_rate: float, ref_yaw: float,
+                 ref_yaw_rate: float, accel_rad_s2: float):
+        self.t0 = float(t0)
+        d = yaw - ref_yaw
+        self.d0 = math.atan2(math.sin(d), math.cos(d))    # the heading, to within whole turns
+        self.v0 = float(yaw_rate - ref_yaw_rate)
+        self.a = math.copysign(max(float(accel_rad_s2), 1e-6), self.v0)
+        self.t_stop = abs(self.v0) / abs(self.a)
+
+    def __call__(self, t: float) -> tuple[float, float, float]:
+        tau = min(max(t - self.t0, 0.0), self.t_stop)
+        d = self.d0 + self.v0 * tau - 0.5 * self.a * tau * tau
+        if tau >= self.t_stop:
+            return d, 0.0, 0.0
+        return d, self.v0 - self.a * tau, -self.a
+
+
+def despin_accel(v: Vehicle, fraction: float = 0.5) -> float:
+    """``fraction`` of the yaw acceleration the vehicle can make at hover thrust with no roll
+    or pitch torque (the pure yaw direction of Eq. 7's inverse, scaled until a motor reaches a
+    limit): the de-spin's slew rate, leaving the rest to the law's own corrections."""
+    a_inv = np.linalg.inv(v.mixer_matrix())
+    u_h = a_inv @ np.array([v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0])
+    d = a_inv[:, 3]
+    room = np.minimum(u_h - v.u_min, v.u_max - u_h)
+    tau_z = float(np.min(room / np.maximum(np.abs(d), 1e-12)))
+    return fraction * tau_z / float(v.inertia_kg_m2[2])
+
+
 class Supervisor:
     """The FDI (controllers/fdi.py) and the degraded modes around one flight controller.
 
@@ -103,18 +167,34 @@ class Supervisor:
     the body rates, vertical speed and attitude; if ``act`` and a motor is declared failed, the
     commands are replaced (reallocation below that motor's full-attitude bound, the relaxed
     hover past it, the nominal law again once the motor is cleared). ``mode``: 0 nominal,
-    1 reallocated, 2 relaxed hover."""
+    1 reallocated, 2 relaxed hover.
+
+    Mode selection (docs/relaxed_hover.md, "Mode selection"): the relaxed hover is entered when
+    the loss estimate has been past the motor's full-attitude bound long and far enough, a
+    one-sided CUSUM of the excess, ``g <- max(0, g + (ŝ - s*) dt)`` reaching ``enter_excess``
+    (loss x seconds): a complete loss (ŝ - s* = 0.4) enters within ``enter_excess / 0.4`` s, a
+    transient of the estimate just past the bound does not. ``controller``: the
+    FlightController whose commands are replaced; on a hand-back from the relaxed hover its
+    yaw reference is reset to the heading the spin left (:class:`YawHandback`)."""
 
     def __init__(self, v: Vehicle, dt: float, act: bool = True, spin_settings=None,
+                 controller=None, enter_excess: float = 0.0, despin_fraction: float = 0.5,
+                 reset_law: bool = True, k_yaw: float = 4.0, lock_rate: float = 0.5,
                  **fdi_settings):
-        from ..core.feasibility import full_attitude_bound
         from .fdi import MotorFdi
-        self.v, self.act = v, bool(act)
+        self.v, self.act, self.dt = v, bool(act), float(dt)
         self.fdi = MotorFdi(v, dt, **fdi_settings)
         self.bounds = {m.id: full_attitude_bound(v, m.id) for m in v.motors}
         self.spin_settings = dict(spin_settings or {})
         self.spin: SpinHover | None = None
         self.mode = 0
+        self.controller = controller
+        self.enter_excess = float(enter_excess)
+        self.excess = 0.0
+        self.despin_accel = despin_accel(v, despin_fraction)
+        self.reset_law = reset_law
+        self.k_yaw, self.lock_rate = float(k_yaw), float(lock_rate)
+        self.despin: YawHandback | None = None
 
     def step(self, t: float, u_prev, body_rates, attitude, z: float, vz: float, z_ref: float,
              nominal_wrench) -> tuple[np.ndarray | None, int]:
@@ -123,18 +203,83 @@ class Supervisor:
         ev = self.fdi.step(t, u_prev, body_rates, vz, math.cos(phi) * math.cos(theta))
         m = self.fdi.motor
         if m == 0:
-            self.spin, self.mode = None, 0
-            return None, ev
+            if self.spin is not None and self.act:
+                self.hand_back(t, body_rates, attitude)
+            self.spin, self.excess = None, 0.0
+            w = None if self.despin is None else self.despin_wrench(t, body_rates, attitude,
+                                                                   nominal_wrench)
+            self.mode = 0 if w is None else 3
+            return (None if w is None else reallocate(self.v, w, 1, 0.0, yaw_last=True)), ev
         if not self.act:
             return None, ev
-        if self.spin is not None or self.fdi.loss > self.bounds[m]:
+        if self.spin is None:
+            self.excess = max(0.0, self.excess + (self.fdi.loss - self.bounds[m]) * self.dt)
+        past = self.fdi.loss > self.bounds[m] and self.excess >= self.enter_excess
+        if self.spin is not None or past:
             if self.spin is None or self.spin.motor != m:
                 self.spin = SpinHover(self.v, m, **{"share": spin_share(self.v, m),
                                                     **self.spin_settings})
             self.mode = 2
+            self.despin = None   # yaw given up again
             return self.spin.commands(rotation(phi, theta, psi), body_rates, z, vz, z_ref), ev
         self.mode = 1
-        return reallocate(self.v, nominal_wrench, m, self.fdi.loss), ev
+        w = None if self.despin is None else self.despin_wrench(t, body_rates, attitude,
+                                                               nominal_wrench)
+        if w is None:
+            return reallocate(self.v, nominal_wrench, m, self.fdi.loss), ev
+        return reallocate(self.v, w, m, self.fdi.loss, yaw_last=True), ev
+
+    def hand_back(self, t: float, body_rates, attitude) -> None:
+        """The motor is cleared during the relaxed hover: the flight controller's yaw
+        reference from the vehicle's heading and yaw rate now, de-spun at ``despin_accel``
+        (:class:`YawHandback`), its law restarted (the states it integrated while it was not
+        in command, e.g. adaptive gains against the yaw given up, are not a hover's), and the
+        de-spin flown first (mode 3, or within the reallocation if the motor is declared again
+        below its bound: :meth:`despin_wrench`)."""
+        fc = self.controller
+        if fc is None:
+            return
+        _phi, _theta, psi = attitude
+        fc.yaw_shift = None
+        if self.reset_law:
+            fc.law.reset()
+        (_, _, ref_yaw), (_, _, ref_rate), _ = fc.reference.at(t)
+        fc.yaw_shift = YawHandback(t, psi, euler_yaw_rate(attitude, body_rates), ref_yaw,
+                                   ref_rate, self.despin_accel)
+        self.despin = fc.yaw_shift
+
+    def despin_wrench(self, t: float, body_rates, attitude, nominal_wrench):
+        """The de-spin after a hand-back (mode 3): the nominal law's thrust, roll and pitch, the
+        yaw torque from the same model inversion as SpinHover's inner loop (``τz = I3 (ψ_d'' +
+        k_d (ψ_d' - ψ') + k_p (ψ_d - ψ)) + k6 r``, on the reference the flight controller
+        tracks, YawHandback's): the nominal law does not know the yaw damping (NN-ANFTSMC learns
+        it from zero after its restart), which at 20 rad/s is as large as the de-spin torque.
+        None once de-spun (the de-spin profile ended and the yaw rate within ``lock_rate`` of
+        the reference's): the law is restarted again and flies all axes, the heading held where
+        the de-spin ended (PX4's yaw lock once the rotation stops)."""
+        fc, hb = self.controller, self.despin
+        (_, _, yr), (_, _, yrd), (_, _, yrdd) = fc.reference.at(t)
+        d, dd, ddd = hb(t)
+        ref, ref_d, ref_dd = yr + d, yrd + dd, yrdd + ddd
+        rate = euler_yaw_rate(attitude, body_rates)
+        if t >= hb.t0 + hb.t_stop and abs(rate - ref_d) < self.lock_rate:
+            self.despin = None
+            if self.reset_law:
+                fc.law.reset()
+            return None
+        e = ref - attitude[2]
+        e = math.atan2(math.sin(e), math.cos(e))
+        acc = ref_dd + 2.0 * self.k_yaw * (ref_d - rate) + self.k_yaw ** 2 * e
+        i3, k6 = float(self.v.inertia_kg_m2[2]), float(self.v.drag[5])
+        return (nominal_wrench[0], nominal_wrench[1], nominal_wrench[2],
+                i3 * acc + k6 * float(body_rates[2]))
+
+
+def euler_yaw_rate(attitude, body_rates) -> float:
+    """ψ' from the body rates (FLU) and ZYX Euler angles: (q sin φ + r cos φ) / cos θ."""
+    phi, theta, _psi = attitude
+    _p, q, r = body_rates
+    return (q * math.sin(phi) + r * math.cos(phi)) / max(math.cos(theta), 1e-3)
 
 
 def spin_share(v: Vehicle, motor: int, preferred: float = 0.5) -> float:

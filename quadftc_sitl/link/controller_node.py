@@ -80,7 +80,8 @@ class ControllerNode(NodeBase):
         self.fdi = None   # the motor FDI and supervisor (--fdi watch|supervise), link/fdi_shell.py
         if fdi != "off":
             from .fdi_shell import FdiShell
-            self.fdi = FdiShell(scenario.vehicle, scenario.dt_s, fdi, self.statustext)
+            self.fdi = FdiShell(scenario.vehicle, scenario.dt_s, fdi, self.statustext,
+                                controller=self.fc)
         self.tap = tap
         self.quiet = quiet
         self.sim = Endpoint(sim_url, "sim_ctl", tap, SYSID, COMPID)

@@ -24,12 +24,15 @@ WHAT = {1: "reallocating around it", 2: "relaxed hover, yaw free"}
 
 
 class FdiShell:
-    def __init__(self, vehicle, dt: float, mode: str, say):
-        """``mode``: watch or supervise; ``say(severity, text)``: a STATUSTEXT out."""
+    def __init__(self, vehicle, dt: float, mode: str, say, controller=None):
+        """``mode``: watch or supervise; ``say(severity, text)``: a STATUSTEXT out;
+        ``controller``: the node's FlightController (its yaw reference is reset at a hand-back
+        from the relaxed hover, controllers/spin.py)."""
         from ..controllers.spin import Supervisor
         self.v, self.say, self.dt, self.mode = vehicle, say, dt, mode
+        self.controller = controller
         self.speed = vehicle.command_map == "speed"
-        self.sup = Supervisor(vehicle, dt, act=mode == "supervise")
+        self.sup = Supervisor(vehicle, dt, act=mode == "supervise", controller=controller)
         self.u_prev = [vehicle.hover_u] * len(vehicle.motors)
         self.seen = ((0.0, 0.0, 0.0), 0.0)   # the FDI's last body rates and altitude
         self.last_mode = 0
@@ -37,7 +40,7 @@ class FdiShell:
 
     def reset(self) -> None:
         """A new flight: nothing declared, the observers from rest."""
-        self.__init__(self.v, self.dt, self.mode, self.say)
+        self.__init__(self.v, self.dt, self.mode, self.say, self.controller)
 
     @property
     def degraded(self) -> bool:
@@ -61,7 +64,9 @@ class FdiShell:
                      f"{WHAT.get(sup.mode, 'watching only')}")
         elif ev < 0:
             self.say(M.MAV_SEVERITY_NOTICE,
-                     f"FDI: motor {-ev} recovered at t={t:.3f}s; nominal control")
+                     f"FDI: motor {-ev} recovered at t={t:.3f}s; "
+                     + ("de-spinning, then nominal control" if sup.mode == 3
+                        else "nominal control"))
         if sup.mode == 2 and self.last_mode != 2:
             m = f.motor
             self.say(M.MAV_SEVERITY_WARNING,

@@ -137,7 +137,7 @@ class Px4Autopilot(NodeBase):
         self.fdi = None
         if fdi != "off":
             from .fdi_shell import FdiShell
-            self.fdi = FdiShell(self.vehicle, self.dt, fdi, self._say_now)
+            self.fdi = FdiShell(self.vehicle, self.dt, fdi, self._say_now, controller=self.fc)
         self.schema = row_schema(self.fc.law.internals(), fdi=self.fdi is not None) + \
             [("estimate", 3)]
         self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
