@@ -58,12 +58,89 @@ def test_without_the_supervisor_it_is_lost():
 
 
 def test_intermittent_loss_handed_back_to_the_nominal_law():
-    _sc, f = _flight([FaultEvent(1.0, 2, 1.0), FaultEvent(4.0, 2, 0.0)], 8.0, seed=2)
+    _sc, f = _flight([FaultEvent(1.0, 2, 1.0), FaultEvent(4.0, 2, 0.0)], 10.0, seed=2)
     kinds = [e[1] for e in f.events]
     assert kinds == [2, -2]
     cleared = f.events[1][0]
     assert 4.0 < cleared < 5.5
-    assert (f.mode[f.t > cleared + 0.01] == 0).all()
-    last = f.t >= 7.0
-    assert np.abs(f.rates[last, 2]).max() < 0.5      # de-spun by the nominal law
-    assert np.abs(f.altitude[last] - 10.0).max() < 0.5
+    after = f.t > cleared + 0.01
+    # the de-spin first (mode 3), then the nominal law alone, never the relaxed hover again
+    modes = f.mode[after]
+    assert modes[0] == 3 and modes[-1] == 0
+    assert set(np.unique(modes)) == {0, 3} and (np.diff(modes) <= 0).all()
+    assert abs(f.rates[np.argmax(after), 2]) > 15.0   # spinning at the hand-back
+    # the error is the flight controller's, against the yaw reference handed back (the
+    # heading the spin left, de-spun at a bounded rate): the vehicle tracks it on every axis
+    assert np.abs(f.error[after]).max() < 0.2
+    last = f.t >= 9.5
+    assert np.abs(f.rates[last, 2]).max() < 0.5       # de-spun
+    assert np.abs(f.altitude[after] - 10.0).max() < 0.5
+
+
+def test_without_a_controller_the_yaw_reference_is_not_touched():
+    """The hand-back's reference reset needs the flight controller; a Supervisor without one
+    (the old interface) hands back to the scenario's reference, as before."""
+    from quadftc_sitl.controllers.spin import Supervisor
+    sup = Supervisor(HOVER.vehicle, HOVER.dt_s)
+    sup.spin = object()          # as if in the relaxed hover: the clear must not raise
+    u, ev = sup.step(0.0, [0.41] * 4, (0.0, 0.0, 20.0), (0.0, 0.0, 1.0), 10.0, 0.0, 10.0,
+                     (9.8, 0.0, 0.0, 0.0))
+    assert u is None and ev == 0 and sup.mode == 0 and sup.despin is None
+
+
+def test_yaw_handback_starts_at_the_vehicle_and_stops_at_the_bounded_rate():
+    from quadftc_sitl.controllers.spin import YawHandback
+    # heading 3 turns and 1 rad away from a reference at 0.2 rad moving at 0.1 rad/s
+    hb = YawHandback(2.0, 6 * np.pi + 1.2, 20.0, 0.2, 0.1, 5.0)
+    d, dd, ddd = hb(2.0)
+    assert np.isclose(np.angle(np.exp(1j * (0.2 + d))), np.angle(np.exp(1j * 1.2)))
+    assert np.isclose(dd, 19.9) and np.isclose(ddd, -5.0)
+    assert np.isclose(hb.t_stop, 19.9 / 5.0)
+    t_end = 2.0 + hb.t_stop
+    # continuous where the de-spin ends, then the heading held (rate and acceleration zero)
+    before, after = hb(t_end - 1e-6), hb(t_end + 1.0)
+    assert abs(before[0] - after[0]) < 1e-4 and after[1:] == (0.0, 0.0)
+    assert np.isclose(after[0] - d, 19.9 ** 2 / (2 * 5.0))
+    # the rate is the time derivative of the offset
+    t = np.linspace(2.0, t_end, 200)
+    x = np.array([hb(ti)[0] for ti in t])
+    v = np.array([hb(ti)[1] for ti in t])
+    assert np.allclose(np.gradient(x, t)[1:-1], v[1:-1], atol=0.05)
+    # spinning the other way: decelerates the other way
+    neg = YawHandback(0.0, 0.0, -10.0, 0.0, 0.0, 4.0)
+    assert neg(0.0)[2] == 4.0 and neg(10.0)[1] == 0.0
+
+
+def test_flight_controller_judges_against_the_shifted_yaw_reference():
+    from quadftc_sitl.core.wire import O_PSI
+    from quadftc_sitl.sim import build_controller
+    fc = build_controller(HOVER, LAW, PRESET)
+    fc.obs[:] = 0.0
+    fc.obs[O_PSI] = 2.5
+    fc.update_array()
+    assert np.isclose(fc.last.error[2], 2.5)
+    fc.yaw_shift = lambda t: (2.4, 0.3, -0.1)
+    fc.update_array()
+    assert np.isclose(fc.last.reference[2], 2.4) and np.isclose(fc.last.error[2], 0.1)
+    fc.reset()
+    assert fc.yaw_shift is None
+
+
+def test_yaw_is_given_up_first_when_the_de_spin_saturates():
+    from quadftc_sitl.controllers.spin import reallocate
+    v = HOVER.vehicle
+    a = v.mixer_matrix()
+    w = np.array([v.mass_kg * v.gravity_m_s2, 0.05, -0.03, 0.0])
+    # within range: the exact solution, with or without the priority
+    u = reallocate(v, w + [0, 0, 0, 0.02], 2, 0.3, yaw_last=True)
+    assert np.allclose(u, reallocate(v, w + [0, 0, 0, 0.02], 2, 0.3))
+    assert np.allclose(a @ (u * [1, 0.7, 1, 1]), w + [0, 0, 0, 0.02])
+    # a yaw torque past what the motors can make: thrust, roll and pitch kept exactly, the
+    # yaw reduced to what fits, in the asked direction; plain clipping breaks thrust or roll
+    big = w + [0, 0, 0, 1.0]
+    u = reallocate(v, big, 2, 0.3, yaw_last=True)
+    made = a @ (u * [1, 0.7, 1, 1])
+    assert np.allclose(made[:3], w[:3]) and 0.0 < made[3] < 1.0
+    assert ((u >= v.u_min - 1e-12) & (u <= v.u_max + 1e-12)).all()
+    clipped = a @ (reallocate(v, big, 2, 0.3) * [1, 0.7, 1, 1])
+    assert not np.allclose(clipped[:3], w[:3], atol=1e-3)
