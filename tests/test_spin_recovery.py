@@ -144,3 +144,22 @@ def test_yaw_is_given_up_first_when_the_de_spin_saturates():
     assert ((u >= v.u_min - 1e-12) & (u <= v.u_max + 1e-12)).all()
     clipped = a @ (reallocate(v, big, 2, 0.3) * [1, 0.7, 1, 1])
     assert not np.allclose(clipped[:3], w[:3], atol=1e-3)
+
+
+def test_torque_first_allocation_keeps_roll_and_pitch_and_gives_thrust_way():
+    from quadftc_sitl.controllers.spin import SpinHover
+    v = HOVER.vehicle
+    law = SpinHover(v, 1, torque_first=True)
+    w = v.mass_kg * v.gravity_m_s2
+    # within range: the exact solution
+    u = law.allocate(1.2 * w, 0.05, -0.02)
+    assert np.allclose(law.A3 @ u, [1.2 * w, 0.05, -0.02])
+    # twice the weight with a roll torque: exact torques, the thrust lowered to what fits
+    u = law.allocate(2.0 * w, 0.3, 0.0)
+    made = law.A3 @ u
+    assert np.allclose(made[1:], [0.3, 0.0]) and w <= made[0] < 2.0 * w
+    assert (u >= v.u_min - 1e-9).all() and (u <= v.u_max + 1e-9).all()
+    assert np.isclose(u.max(), v.u_max) or np.isclose(u.min(), v.u_min)
+    # torques no thrust makes room for: the exact solution (the caller clips it)
+    u = law.allocate(w, 50.0, 0.0)
+    assert np.allclose(law.A3 @ u, [w, 50.0, 0.0])

@@ -66,12 +66,14 @@ class SpinHover:
 
     def __init__(self, v: Vehicle, motor: int, share: float = 0.5, k_att: float = 4.0,
                  k_rate: float = 12.0, kp: float = 4.0, kd: float = 4.0,
-                 max_tilt_rad: float = math.radians(25.0), probe: float = 0.1):
+                 max_tilt_rad: float = math.radians(25.0), probe: float = 0.1,
+                 torque_first: bool = False):
         self.v, self.motor, self.share = v, int(motor), float(share)
         # the lost motor's command: a small probe, so that the FDI sees it if it comes back
         self.probe_u = v.u_min + probe * (v.u_max - v.u_min)
         self.k_att, self.k_rate, self.kp, self.kd = k_att, k_rate, kp, kd
         self.max_tilt = max_tilt_rad
+        self.torque_first = bool(torque_first)
         j, o, (n1, n2) = roles(v, self.motor)
         self.j, self.o, self.n = j, o, (n1, n2)
         a = v.mixer_matrix()
@@ -114,10 +116,33 @@ class SpinHover:
         lam = (w[2] - self.k_att * e[2]) / h[2] if abs(h[2]) > 0.2 else 0.0
         w_sp = lam * h + self.k_att * e
         tau = self.I * self.k_rate * (w_sp - w) + np.cross(w, self.I * w) + self.K * w
-        u3 = np.linalg.solve(self.A3, [thrust, tau[0], tau[1]])
         u = np.full(4, self.probe_u)
-        u[self.live] = u3
+        u[self.live] = self.allocate(thrust, tau[0], tau[1]) if self.torque_first else \
+            np.linalg.solve(self.A3, [thrust, tau[0], tau[1]])
         return np.clip(u, v.u_min, v.u_max)
+
+    def allocate(self, thrust: float, tx: float, ty: float) -> np.ndarray:
+        """The three live motors' commands for (thrust, roll, pitch), roll and pitch first
+        (``torque_first``; off by default, docs/relaxed_hover.md section 6 has why): when the
+        exact solution leaves the motors' range, the thrust is moved to the nearest value at
+        which the torques fit (PX4's ControlAllocationSequentialDesaturation: the collective
+        gives way before roll and pitch), never below the weight; if none, the exact solution
+        (clipped by the caller)."""
+        v = self.v
+        u_t = np.linalg.solve(self.A3, [0.0, tx, ty])
+        d = np.linalg.solve(self.A3, [1.0, 0.0, 0.0])
+        lo, hi = -np.inf, np.inf
+        for ui, di in zip(u_t, d):       # u_min <= ui + T di <= u_max, per motor
+            if abs(di) < 1e-12:          # a motor the thrust does not move
+                if not v.u_min <= ui <= v.u_max:
+                    lo, hi = np.inf, -np.inf
+                continue
+            a, b = (v.u_min - ui) / di, (v.u_max - ui) / di
+            lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+        floor = min(thrust, v.mass_kg * v.gravity_m_s2)   # never below the weight for torque
+        if lo > hi or hi < floor:
+            return u_t + thrust * d
+        return u_t + min(max(thrust, lo), hi) * d
 
 
 class YawHandback:
