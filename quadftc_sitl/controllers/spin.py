@@ -1,6 +1,6 @@
 """Degraded-mode control after a motor loss: allocation around a weak motor, or a relaxed hover.
 
-Two pieces a supervisor switches between on the FDI's decision (controllers/fdi.py):
+What a supervisor switches between on the FDI's decision (controllers/fdi.py):
 
 * **below the full-attitude bound** (core/feasibility.py): the nominal law's wrench, the
   weak motor's command divided by its estimated effectiveness (the exact inverse of
@@ -12,7 +12,10 @@ Two pieces a supervisor switches between on the FDI's decision (controllers/fdi.
   dynamic inversion of Euler's equation on roll and pitch (``τ = I k_ω (ω_sp - ω) + ω × Iω +
   K ω``). Thrust: the altitude hold, divided by the thrust axis' vertical share. Allocation:
   thrust, roll and pitch solved exactly on the three live motors (the yaw row dropped); the
-  lost motor gets a small probe command (10 % of its range), so that the FDI can see it return.
+  lost motor gets a small probe command (10 % of its range), so that the FDI can see it return;
+* **the hand-back** when the FDI clears the motor: the yaw reference restarted at the vehicle's
+  heading and de-spun at a bounded rate (:class:`YawHandback`), the de-spin flown first
+  (:meth:`Supervisor.despin_wrench`), then the nominal law on every axis.
 
 Why this law (docs/relaxed_hover.md, "Reconfiguration"): it is the cascade the PX4 prototype
 documents beside its LQR, the smallest one that uses the same equilibrium our analysis computes;
@@ -192,15 +195,18 @@ class Supervisor:
     the body rates, vertical speed and attitude; if ``act`` and a motor is declared failed, the
     commands are replaced (reallocation below that motor's full-attitude bound, the relaxed
     hover past it, the nominal law again once the motor is cleared). ``mode``: 0 nominal,
-    1 reallocated, 2 relaxed hover.
+    1 reallocated, 2 relaxed hover, 3 the de-spin after a hand-back.
 
-    Mode selection (docs/relaxed_hover.md, "Mode selection"): the relaxed hover is entered when
-    the loss estimate has been past the motor's full-attitude bound long and far enough, a
-    one-sided CUSUM of the excess, ``g <- max(0, g + (ŝ - s*) dt)`` reaching ``enter_excess``
-    (loss x seconds): a complete loss (ŝ - s* = 0.4) enters within ``enter_excess / 0.4`` s, a
-    transient of the estimate just past the bound does not. ``controller``: the
-    FlightController whose commands are replaced; on a hand-back from the relaxed hover its
-    yaw reference is reset to the heading the spin left (:class:`YawHandback`)."""
+    ``controller``: the FlightController whose commands are replaced; when the motor is
+    cleared during the relaxed hover, its yaw reference restarts at the heading the spin left
+    and de-spins at a bounded rate (:class:`YawHandback`), its law is restarted and the de-spin
+    is flown first (:meth:`hand_back`; docs/relaxed_hover.md section 6). Without it the
+    nominal law takes over on the scenario's reference, as before.
+
+    The relaxed hover is entered when the loss estimate passes the motor's full-attitude bound.
+    ``enter_excess`` > 0 (loss x seconds) holds the entry back until a one-sided CUSUM of the
+    excess, ``g <- max(0, g + (ŝ - s*) dt)``, reaches it; measured to cost the complete loss at
+    hover 0.2-0.6 m of altitude at 0.001-0.003 (section 6), so off by default."""
 
     def __init__(self, v: Vehicle, dt: float, act: bool = True, spin_settings=None,
                  controller=None, enter_excess: float = 0.0, despin_fraction: float = 0.5,
@@ -234,6 +240,7 @@ class Supervisor:
             w = None if self.despin is None else self.despin_wrench(t, body_rates, attitude,
                                                                    nominal_wrench)
             self.mode = 0 if w is None else 3
+            # every motor healthy: the exact inverse mixer (motor 1 at no loss), yaw last
             return (None if w is None else reallocate(self.v, w, 1, 0.0, yaw_last=True)), ev
         if not self.act:
             return None, ev
