@@ -18,7 +18,8 @@ from .controllers import AxisModel, make_law
 from .controllers.closedloop import (C_REFUSED_COMMANDS, C_REFUSED_STATES, C_STEPS,
                                      flight_arrays)
 from .controllers.flight import FlightController
-from .core import jit
+from .core import jit, wire
+from .core import plant as core_plant
 from .core.jit import entry
 from .core.plant import Plant
 from .core.vehicle import Mixer
@@ -39,9 +40,11 @@ def ensure_compiled() -> None:
     sentinels = [plant.plant_step, plant.encode_plant_into, wire.decode_state_into,
                  wire.euler_rates_into,
                  wire.encode_controls_into, wire.decode_controls_into, reference_jit.reference_into,
-                 flight.flight_output]
+                 flight.flight_output, plant.vehicle_state_frame, plant.vehicle_controls_frame,
+                 wire.pack_state_frame, wire.pack_controls_frame, wire.parse_state_frame,
+                 wire.parse_controls_frame, wire.frame_into, wire.record_into]
     for cls in LAWS.values():
-        sentinels += [cls.step, cls.internals_into, cls.fly]
+        sentinels += [cls.step, cls.internals_into, cls.fly, cls.frame]
     jit.warm("core", sentinels, _warm_up)
 
 
@@ -57,7 +60,36 @@ def _warm_up(stage=lambda label: None) -> None:
         controls = controller_step(fc, vehicle_observation(plant))[1]
         vehicle_step(plant, controls)
         fc.law.internals()
+        _warm_frames(fc, plant)
         stage(name)
+
+
+def _warm_frames(fc: FlightController, plant: Plant) -> None:
+    """The link processes' per-step frame functions once, with the argument types their
+    shells use (link/simlink.py HalfSteps, link/controller_node.py FrameSteps, link/fastmav.py,
+    link/transport.py Tap): a frame made, read back, answered and recorded."""
+    from .controllers.closedloop import frame_scratch
+    law = fc.law
+    u8, i64 = np.uint8, np.int64
+    tx, rx = np.zeros(wire.MAV_MAX_FRAME, u8), np.zeros(wire.MAV_MAX_FRAME, u8)
+    block, tap = np.zeros(1 << 16, u8), np.zeros(wire.T_COUNTS + 10, i64)
+    f, i = np.zeros(7), np.zeros(wire.N_INTS, i64)
+    pay, h = np.zeros(256, u8), np.zeros(wire.N_HDR, i64)
+    n = core_plant.vehicle_state_frame(plant.const, plant.arrays, 0, 0, 0, 0, f, i, tx, block,
+                                       tap, True, 0, 0, 0)
+    wire.parse_state_frame(tx, n, pay, h, f, i)
+    s = frame_scratch(len(law.INTERNALS))
+    s.io[0] = -1
+    m = type(law).frame((law.g, law.model, law.dt, law.torque_limit, law.state),
+                        (fc.const, fc.ref_offsets, fc.ref_sines, fc.lead), tx, n, rx,
+                        (0, 0, 0, 0, 0), s, block, tap, (True, True), 0)
+    core_plant.vehicle_controls_frame(plant.const, plant.arrays, 0, rx, m, 0, pay, h,
+                                      np.zeros(wire.N_CONTROLS), np.zeros(4), block, tap, True, 0,
+                                      0, 0)
+    wire.pack_controls_frame(tx, 0, 0, 0, 0, np.zeros(wire.N_CONTROLS), 0, 0)
+    wire.parse_controls_frame(tx, m, pay, h, np.zeros(wire.N_CONTROLS))
+    wire.record_into(block, tap, 0, 0, 0, 0, 0, tx, 0)
+    fc.reset()
 
 
 def assemble_controller(scenario: Scenario, law: str, preset: str = "tuned",

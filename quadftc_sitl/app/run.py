@@ -120,8 +120,7 @@ class SinkTap(Tap):
         self.sink = sink
 
     def frame(self, link, direction, sim_ns, data) -> None:
-        key = (link, direction)
-        self.counts[key] = self.counts.get(key, 0) + 1
+        self.count(link, direction)
         if self.frames:
             self.sink.frame(link, direction, data, self.sink.sim_ns, time.time_ns())
 

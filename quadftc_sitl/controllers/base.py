@@ -103,10 +103,12 @@ class AttitudeLaw:
     GAINS: dict[str, Gain] = {}
     INTERNALS: tuple[str, ...] = ()
     # compiled laws: step(g, model, dt, torque_limit, state, obs, ref, tau),
-    # internals_into(g, state, out (len(INTERNALS), 3)), fly(law, ctl, plant, events, k0, k1, out)
+    # internals_into(g, state, out (len(INTERNALS), 3)), fly(law, ctl, plant, events, k0, k1, out),
+    # frame(law, ctl, rx, n, tx, ids, scratch, block, tap, keep, wall_ns) (closedloop.py)
     step = None
     internals_into = None
     fly = None
+    frame = None
 
     def __init__(self, model: AxisModel, dt: float, torque_limit=(math.inf,) * 3, **gains):
         self.model = AxisModel.of(*model)

@@ -27,7 +27,7 @@ from ..core.jit import njit
 from ..core.laws import BUILTIN_TITLES
 from ..core.wire import O_DPHI, O_PHI
 from .base import AttitudeLaw, Gain, clip_torques, model_f, sig, switch, wrap_pi
-from .closedloop import closed_loop
+from .closedloop import closed_loop, controller_frame
 
 _SURFACE_GAINS = {
     "lambda1": Gain(1.0, 0.0, 1e3, "λ1, weight of sig(z1)^α in s (Eq. 14)"),
@@ -172,6 +172,19 @@ def nn_anftsmc_fly(law, ctl, plant, events, k0, k1, out):
                        out)
 
 
+# the controller process's step on a received frame (controllers/closedloop.py), one per law
+@njit
+def anftsmc_frame(law, ctl, rx, n, tx, ids, s, block, tap, keep, wall_ns):
+    return controller_frame(anftsmc_step, anftsmc_internals, law, ctl, rx, n, tx, ids, s, block,
+                            tap, keep, wall_ns)
+
+
+@njit
+def nn_anftsmc_frame(law, ctl, rx, n, tx, ids, s, block, tap, keep, wall_ns):
+    return controller_frame(nn_anftsmc_step, nn_anftsmc_internals, law, ctl, rx, n, tx, ids, s,
+                            block, tap, keep, wall_ns)
+
+
 class _NFTSMBase(AttitudeLaw):
     """Shared surface gains and their constraint (1 < p/l < 2, α > p/l)."""
 
@@ -211,6 +224,7 @@ class ANFTSMC(_NFTSMBase):
     step = staticmethod(anftsmc_step)
     internals_into = staticmethod(anftsmc_internals)
     fly = staticmethod(anftsmc_fly)
+    frame = staticmethod(anftsmc_frame)
 
     def make_gains(self) -> ANFTSMCGains:
         return ANFTSMCGains(**self._surface_gains())
@@ -249,6 +263,7 @@ class NNANFTSMC(_NFTSMBase):
     step = staticmethod(nn_anftsmc_step)
     internals_into = staticmethod(nn_anftsmc_internals)
     fly = staticmethod(nn_anftsmc_fly)
+    frame = staticmethod(nn_anftsmc_frame)
 
     def make_gains(self) -> NNANFTSMCGains:
         g = self.gains

@@ -23,7 +23,7 @@ from ..core.jit import njit
 from ..core.laws import BUILTIN_TITLES
 from ..core.wire import O_DPHI, O_PHI
 from .base import AttitudeLaw, Gain, clip_torques, model_f, switch, wrap_pi
-from .closedloop import closed_loop
+from .closedloop import closed_loop, controller_frame
 
 S, K_HAT = 0, 3   # state array slices
 
@@ -94,8 +94,20 @@ def smc_fly(law, ctl, plant, events, k0, k1, out):
 
 
 @njit
+def smc_frame(law, ctl, rx, n, tx, ids, s, block, tap, keep, wall_ns):
+    return controller_frame(smc_step, smc_internals, law, ctl, rx, n, tx, ids, s, block, tap,
+                            keep, wall_ns)
+
+
+@njit
 def asmc_fly(law, ctl, plant, events, k0, k1, out):
     return closed_loop(asmc_step, asmc_internals, law, ctl, plant, events, k0, k1, out)
+
+
+@njit
+def asmc_frame(law, ctl, rx, n, tx, ids, s, block, tap, keep, wall_ns):
+    return controller_frame(asmc_step, asmc_internals, law, ctl, rx, n, tx, ids, s, block, tap,
+                            keep, wall_ns)
 
 
 class SMC(AttitudeLaw):
@@ -111,6 +123,7 @@ class SMC(AttitudeLaw):
     step = staticmethod(smc_step)
     internals_into = staticmethod(smc_internals)
     fly = staticmethod(smc_fly)
+    frame = staticmethod(smc_frame)
 
     def make_gains(self) -> SMCGains:
         g = self.gains
@@ -139,6 +152,7 @@ class ASMC(SMC):
     step = staticmethod(asmc_step)
     internals_into = staticmethod(asmc_internals)
     fly = staticmethod(asmc_fly)
+    frame = staticmethod(asmc_frame)
 
     def make_gains(self) -> ASMCGains:
         g = self.gains

@@ -25,7 +25,9 @@ from .rigid_body import (N_RB, OMEGA, QW, QX, QY, QZ, RigidConst, paper_view_int
                          rigid_rk4_into, rigid_state_into)
 from .vehicle import Mixer, Vehicle
 from .vehicle_jit import mix_into, saturate_into
-from .wire import encode_state_into, encode_state_q_into, euler_to_quaternion, hil_state_of
+from .wire import (decode_controls_into, encode_state_into, encode_state_q_into,
+                   euler_to_quaternion, frame_into, frame_time_is, hil_state_of,
+                   pack_state_frame, parse_controls_frame)
 
 # PlantConst.model
 PAPER, RIGID_BODY = 0, 1
@@ -139,6 +141,52 @@ def encode_plant_into(c, a, f, i):
     if c.model == RIGID_BODY:
         return encode_state_q_into(a.x, a.rb[QW], a.rb[QX], a.rb[QY], a.rb[QZ], sfz, f, i)
     return encode_state_into(a.x, sfz, f, i)
+
+
+@njit
+def vehicle_apply(c, a, step_index, controls, u):
+    """HIL_ACTUATOR_CONTROLS.controls -> the command in force (``decode_controls_into``; a
+    refused one, False, leaves the last good one held) and one :func:`plant_step`. What the
+    in-process flight loop and the vehicle process do with each answer (``u``: scratch)."""
+    ok = decode_controls_into(controls, 4, c.u_min, c.u_max, c.speed, u)
+    if ok:
+        for k in range(4):
+            a.last_u[k] = u[k]
+    plant_step(c, a, step_index)
+    return ok
+
+
+# what :func:`vehicle_controls_frame` did with a datagram
+V_STEPPED, V_REFUSED, V_OTHER = 0, 1, 2
+
+
+@njit
+def vehicle_state_frame(c, a, time_usec, seq, sysid, compid, f, i, tx, block, tap, keep, link,
+                        sim_ns, wall_ns):
+    """The vehicle's half step out, in one call: the plant's state as a HIL_STATE_QUATERNION
+    frame in ``tx`` (:func:`encode_plant_into`, ``core.wire.pack_state_frame``), counted and
+    (``keep``) recorded on ``link`` tx. Returns the frame's length, 0 if the state is not
+    finite (nothing written: the shell's path raises)."""
+    if not encode_plant_into(c, a, f, i):
+        return 0
+    n = pack_state_frame(tx, seq, sysid, compid, time_usec, f, i)
+    frame_into(block, tap, keep, link, 0, sim_ns, wall_ns, tx, n)
+    return n
+
+
+@njit
+def vehicle_controls_frame(c, a, step_index, rx, n, awaited_us, pay, h, controls, u, block, tap,
+                           keep, link, sim_ns, wall_ns):
+    """The vehicle's half step in, in one call: if ``rx[:n]`` is an unsigned
+    HIL_ACTUATOR_CONTROLS frame answering the state of ``awaited_us``, it is counted and
+    recorded (as :func:`vehicle_state_frame`) and flown: :func:`vehicle_apply` (V_STEPPED, or
+    V_REFUSED for a command outside [0, 1], the last good one held). Anything else is
+    V_OTHER, untouched and unrecorded: the shell's general path takes it (other messages,
+    late answers, MAVLink 1, a bad CRC)."""
+    if not parse_controls_frame(rx, n, pay, h, controls) or not frame_time_is(h, awaited_us):
+        return V_OTHER
+    frame_into(block, tap, keep, link, 1, sim_ns, wall_ns, rx, n)
+    return V_STEPPED if vehicle_apply(c, a, step_index, controls, u) else V_REFUSED
 
 
 @njit

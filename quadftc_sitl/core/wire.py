@@ -81,6 +81,9 @@ class Observation(NamedTuple):
 # indices of the encoded state: floats (already float32) and integers of HIL_STATE_QUATERNION
 F_QW, F_QX, F_QY, F_QZ, F_ROLLSPEED, F_PITCHSPEED, F_YAWSPEED = range(7)
 I_LAT, I_LON, I_ALT, I_VX, I_VY, I_VZ, I_ZACC = range(7)
+# ... and the integer fields the plant leaves at 0 (a frame carries them: N_INTS in all)
+I_XACC, I_YACC, I_IND_AIRSPEED, I_TRUE_AIRSPEED = range(7, 11)
+N_INTS = 11
 # the observation a controller gets (paper frame)
 O_T, O_PHI, O_THETA, O_PSI, O_DPHI, O_DTHETA, O_DPSI, O_Z, O_VZ = range(9)
 N_OBS = 9
@@ -431,6 +434,249 @@ def decode_motors(controls, u_min: float, u_max: float, n: int = 4,
     if not _decode_controls(c, int(n), float(u_min), float(u_max), bool(speed), u):
         return None
     return tuple(u.tolist())
+
+
+# -- MAVLink 2 frames of the two per-step messages ----------------------------------------------
+# A frame is built in and read from a preallocated uint8 buffer: header (10 bytes: magic 0xFD,
+# payload length, incompat flags, compat flags, seq, sysid, compid, msgid 24 bit), the payload
+# with its trailing zero bytes cut (at least one kept), CRC-16/MCRF4XX over header (without the
+# magic) and payload, then the message's crc_extra. Exactly pymavlink's ``msg.pack(mav)``
+# (unsigned) and what its parser accepts; tests/test_link_fastmav.py checks both directions.
+# Signed frames are not built or read here (the shells keep pymavlink for a signed link).
+MAV_STX2 = 0xFD
+MAV_HEADER_LEN = 10
+MAV_MAX_FRAME = MAV_HEADER_LEN + 255 + 2
+HIL_STATE_QUATERNION_ID, HIL_STATE_QUATERNION_CRC, HIL_STATE_QUATERNION_LEN = 115, 4, 64
+HIL_ACTUATOR_CONTROLS_ID, HIL_ACTUATOR_CONTROLS_CRC, HIL_ACTUATOR_CONTROLS_LEN = 93, 47, 81
+# what :func:`parse_state_frame` / :func:`parse_controls_frame` read of a frame besides the
+# fields (a uint64 as two 32-bit halves: int64 cannot hold every uint64)
+H_TIME_LO, H_TIME_HI, H_SEQ, H_SYS, H_COMP, H_LEN, H_CRC, H_COMPAT, H_FLAGS_LO, H_FLAGS_HI, \
+    H_MODE = range(11)
+N_HDR = 11
+
+
+@njit
+def crc_x25(buf, start, end, crc):
+    """MAVLink's CRC-16/MCRF4XX of ``buf[start:end]``, continuing from ``crc`` (0xFFFF to
+    start): MAVLink's ``crc_accumulate`` byte by byte."""
+    for k in range(start, end):
+        tmp = (np.int64(buf[k]) ^ (crc & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@njit
+def _crc_byte(crc, b):
+    tmp = (b ^ (crc & 0xFF)) & 0xFF
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+
+
+@njit
+def put_int(buf, off, v, nbytes):
+    """``v`` (an integer, two's complement if negative) little-endian into ``nbytes`` bytes."""
+    for k in range(nbytes):
+        buf[off + k] = (v >> (8 * k)) & 0xFF
+
+
+@njit
+def put_f32(buf, off, v):
+    """``v`` as float32 (round to nearest even, as ``struct.pack('<f')``), little-endian."""
+    bits = np.int64(np.float32(v).view(np.uint32))
+    put_int(buf, off, bits, 4)
+
+
+@njit
+def get_uint(buf, off, nbytes):
+    v = np.int64(0)
+    for k in range(nbytes):
+        v |= np.int64(buf[off + k]) << (8 * k)
+    return v
+
+
+@njit
+def get_int(buf, off, nbytes):
+    """A signed little-endian integer of ``nbytes`` (2 or 4) bytes."""
+    v = get_uint(buf, off, nbytes)
+    half = np.int64(1) << (8 * nbytes - 1)
+    return v - 2 * half if v >= half else v
+
+
+@njit
+def get_f32(buf, off):
+    return float(np.uint32(get_uint(buf, off, 4)).view(np.float32))
+
+
+@njit
+def finish_frame(buf, msgid, full_len, crc_extra, seq, sysid, compid):
+    """The payload is at ``buf[10:10 + full_len]``: cut its trailing zeros (one kept), write
+    the header and the CRC. Returns the frame's length."""
+    plen = full_len
+    while plen > 1 and buf[MAV_HEADER_LEN + plen - 1] == 0:
+        plen -= 1
+    buf[0] = MAV_STX2
+    buf[1] = plen
+    buf[2] = 0
+    buf[3] = 0
+    buf[4] = seq & 0xFF
+    buf[5] = sysid & 0xFF
+    buf[6] = compid & 0xFF
+    put_int(buf, 7, msgid, 3)
+    end = MAV_HEADER_LEN + plen
+    crc = _crc_byte(crc_x25(buf, 1, end, 0xFFFF), crc_extra)
+    put_int(buf, end, crc, 2)
+    return end + 2
+
+
+@njit
+def pack_state_frame(buf, seq, sysid, compid, time_usec, f, i):
+    """HIL_STATE_QUATERNION (``f``: F_* float fields, ``i``: I_* integer fields, N_INTS of
+    them) as a MAVLink 2 frame into ``buf``; returns its length."""
+    o = MAV_HEADER_LEN
+    put_int(buf, o, time_usec, 8)
+    for k in range(7):
+        put_f32(buf, o + 8 + 4 * k, f[k])
+    put_int(buf, o + 36, i[I_LAT], 4)
+    put_int(buf, o + 40, i[I_LON], 4)
+    put_int(buf, o + 44, i[I_ALT], 4)
+    put_int(buf, o + 48, i[I_VX], 2)
+    put_int(buf, o + 50, i[I_VY], 2)
+    put_int(buf, o + 52, i[I_VZ], 2)
+    put_int(buf, o + 54, i[I_IND_AIRSPEED], 2)
+    put_int(buf, o + 56, i[I_TRUE_AIRSPEED], 2)
+    put_int(buf, o + 58, i[I_XACC], 2)
+    put_int(buf, o + 60, i[I_YACC], 2)
+    put_int(buf, o + 62, i[I_ZACC], 2)
+    return finish_frame(buf, HIL_STATE_QUATERNION_ID, HIL_STATE_QUATERNION_LEN,
+                        HIL_STATE_QUATERNION_CRC, seq, sysid, compid)
+
+
+@njit
+def pack_controls_frame(buf, seq, sysid, compid, time_usec, controls, mode, flags):
+    """HIL_ACTUATOR_CONTROLS (16 ``controls``) as a MAVLink 2 frame into ``buf``; its length."""
+    o = MAV_HEADER_LEN
+    put_int(buf, o, time_usec, 8)
+    put_int(buf, o + 8, flags, 8)
+    for k in range(16):
+        put_f32(buf, o + 16 + 4 * k, controls[k])
+    buf[o + 80] = mode & 0xFF
+    return finish_frame(buf, HIL_ACTUATOR_CONTROLS_ID, HIL_ACTUATOR_CONTROLS_LEN,
+                        HIL_ACTUATOR_CONTROLS_CRC, seq, sysid, compid)
+
+
+@njit
+def check_frame(buf, n, msgid, full_len, crc_extra, pay, h):
+    """Is ``buf[:n]`` exactly one whole unsigned MAVLink 2 frame of message ``msgid`` with a
+    good CRC? If so its payload goes into ``pay`` zero-extended to ``full_len`` (MAVLink 2 cuts
+    trailing zeros), its header into ``h`` (H_*), and True."""
+    if n < MAV_HEADER_LEN + 3 or buf[0] != MAV_STX2 or buf[2] != 0:
+        return False
+    plen = np.int64(buf[1])
+    if n != plen + MAV_HEADER_LEN + 2 or get_uint(buf, 7, 3) != msgid:
+        return False
+    if _crc_byte(crc_x25(buf, 1, n - 2, 0xFFFF), crc_extra) != get_uint(buf, n - 2, 2):
+        return False
+    for k in range(full_len):
+        pay[k] = buf[MAV_HEADER_LEN + k] if k < plen else 0
+    h[H_SEQ] = buf[4]
+    h[H_SYS] = buf[5]
+    h[H_COMP] = buf[6]
+    h[H_LEN] = plen
+    h[H_CRC] = get_uint(buf, n - 2, 2)
+    h[H_COMPAT] = buf[3]
+    h[H_TIME_LO] = get_uint(pay, 0, 4)
+    h[H_TIME_HI] = get_uint(pay, 4, 4)
+    return True
+
+
+@njit
+def parse_state_frame(buf, n, pay, h, f, i):
+    """A HIL_STATE_QUATERNION frame (see :func:`check_frame`) -> its header ``h`` and fields
+    ``f`` (F_*), ``i`` (I_*, N_INTS); False (nothing usable) for anything else."""
+    if not check_frame(buf, n, HIL_STATE_QUATERNION_ID, HIL_STATE_QUATERNION_LEN,
+                       HIL_STATE_QUATERNION_CRC, pay, h):
+        return False
+    for k in range(7):
+        f[k] = get_f32(pay, 8 + 4 * k)
+    i[I_LAT] = get_int(pay, 36, 4)
+    i[I_LON] = get_int(pay, 40, 4)
+    i[I_ALT] = get_int(pay, 44, 4)
+    i[I_VX] = get_int(pay, 48, 2)
+    i[I_VY] = get_int(pay, 50, 2)
+    i[I_VZ] = get_int(pay, 52, 2)
+    i[I_IND_AIRSPEED] = get_uint(pay, 54, 2)
+    i[I_TRUE_AIRSPEED] = get_uint(pay, 56, 2)
+    i[I_XACC] = get_int(pay, 58, 2)
+    i[I_YACC] = get_int(pay, 60, 2)
+    i[I_ZACC] = get_int(pay, 62, 2)
+    return True
+
+
+@njit
+def parse_controls_frame(buf, n, pay, h, controls):
+    """A HIL_ACTUATOR_CONTROLS frame -> its header ``h`` (with flags and mode) and its 16
+    ``controls``; False for anything else."""
+    if not check_frame(buf, n, HIL_ACTUATOR_CONTROLS_ID, HIL_ACTUATOR_CONTROLS_LEN,
+                       HIL_ACTUATOR_CONTROLS_CRC, pay, h):
+        return False
+    h[H_FLAGS_LO] = get_uint(pay, 8, 4)
+    h[H_FLAGS_HI] = get_uint(pay, 12, 4)
+    for k in range(16):
+        controls[k] = get_f32(pay, 16 + 4 * k)
+    h[H_MODE] = pay[80]
+    return True
+
+
+@njit
+def frame_time_is(h, time_usec):
+    """The frame's time_usec (``h``'s two halves) equals ``time_usec`` (>= 0)."""
+    return h[H_TIME_HI] == (time_usec >> 32) and h[H_TIME_LO] == (time_usec & 0xFFFFFFFF)
+
+
+# -- the recording stream: records appended to a preallocated block ---------------------------
+# A record is link.transport.REC_HEADER ('<BBBxqqI': kind, link, direction, pad, sim_ns,
+# wall_ns, payload length) then the payload. ``tap`` is the writer's int64 state: the block's
+# fill at T_POS, then a frame counter per (link, direction) from T_COUNTS.
+REC_HEADER_LEN = 24
+T_POS, T_OVERFLOW, T_COUNTS = 0, 1, 2
+
+
+@njit
+def record_into(block, tap, kind, link, direction, sim_ns, wall_ns, data, n):
+    """One record of ``data[:n]`` appended at the block's fill. False (nothing written,
+    T_OVERFLOW counted) if it does not fit: the shell keeps room for a step's records."""
+    pos = tap[T_POS]
+    if pos + REC_HEADER_LEN + n > block.shape[0]:
+        tap[T_OVERFLOW] += 1
+        return False
+    block[pos] = kind
+    block[pos + 1] = link
+    block[pos + 2] = direction
+    block[pos + 3] = 0
+    put_int(block, pos + 4, sim_ns, 8)
+    put_int(block, pos + 12, wall_ns, 8)
+    put_int(block, pos + 20, n, 4)
+    pos += REC_HEADER_LEN
+    for k in range(n):
+        block[pos + k] = data[k]
+    tap[T_POS] = pos + n
+    return True
+
+
+@njit
+def frame_into(block, tap, keep, link, direction, sim_ns, wall_ns, data, n):
+    """A frame seen on a link: counted, and with ``keep`` recorded (K_FRAME = 1)."""
+    tap[T_COUNTS + 2 * link + direction] += 1
+    if keep:
+        record_into(block, tap, 1, link, direction, sim_ns, wall_ns, data, n)
+
+
+@njit
+def row_into(block, tap, sim_ns, wall_ns, row):
+    """A per-step row of float64 (K_ROW = 4, the recorder reads it as '<%dd': the bytes of a
+    float64 array on a little-endian machine, which every platform numba runs on is)."""
+    record_into(block, tap, 4, 0, 0, sim_ns, wall_ns, row.view(np.uint8), 8 * row.shape[0])
 
 
 _F1 = struct.Struct("<f")

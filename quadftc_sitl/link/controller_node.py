@@ -24,7 +24,13 @@ import struct
 import sys
 import time
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
+
+from ..controllers.closedloop import (C_OTHER, F_LAST_US, F_RX_NS, F_TX_END, F_TX_START,
+                                      frame_scratch)
+from ..core import wire
+from ..core.jit import entry
 
 from ..core.reference import HoldReference
 from ..sim import build_controller, controller_step
@@ -32,8 +38,9 @@ from ..core.wire import HilState, decode_motors, euler_to_quaternion, \
     quaternion_to_euler, state_is_finite
 from ..scenario import load_scenario, resolve_scenario
 from ..logrow import FDI_KEYS, INTERNALS_FIXED, row_schema
-from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap, param_name,
-                        statustext_messages, tap_from_fd)
+from .transport import (FLUSH_BYTES, K_HELLO, K_ROW, K_ROWSCHEMA, TX, Endpoint, ParentWatch,
+                        Tap, param_name, statustext_messages, tap_from_fd)
+from .fastmav import FAST
 from . import guard as link_guard
 from .node import NodeBase, exit_now, run_loop
 from . import signing
@@ -70,6 +77,7 @@ def gain_param_names(law) -> dict[str, str]:
 
 class ControllerNode(NodeBase):
     record_internals = True   # the per-step row to /controller/internals (quadftc run --record)
+    fast: "FrameSteps | None" = None
 
     def __init__(self, scenario, law: str, preset: str, sim_url: str, tap: Tap,
                  quiet: bool = False, fdi: str = "off"):
@@ -127,8 +135,10 @@ class ControllerNode(NodeBase):
         if tu == self.cache_time:
             # A re-sent state: same answer, the law is NOT stepped again (determinism).
             self.repeats += 1
-            self.sim.send_fields(HIL_ACTUATOR_CONTROLS, (tu, self.cache_controls, MODE, FLAGS),
-                                 ns)
+            controls = self.cache_controls
+            if controls is None:   # answered by the fast path: its controls are still there
+                controls = self.fast.s.controls.tolist()
+            self.sim.send_fields(HIL_ACTUATOR_CONTROLS, (tu, controls, MODE, FLAGS), ns)
             return
         hil = HilState.from_message(m)
         try:
@@ -165,14 +175,23 @@ class ControllerNode(NodeBase):
             # the lockstep loop (formatting ~80 floats here cost ~12 µs of every step)
             self.tap.record(K_ROW, ns, self.row.pack(*vals))
         if self.steps % self.target_every == 1 or self.target_every == 1:
-            self.send_attitude_target(obs.t_s, st)
+            self.send_attitude_target(obs.t_s, st.thrust)
 
-    def send_attitude_target(self, t_s: float, st) -> None:
+    def answered(self, tu: int, t_s: float, thrust: float) -> None:
+        """The fast path (:class:`FrameSteps`) answered the state of ``tu``: the cache and the
+        counters as :meth:`handle_state` keeps them."""
+        self.last_ns = tu * 1000
+        self.cache_time, self.cache_controls = tu, None
+        self.steps += 1
+        if self.steps % self.target_every == 1 or self.target_every == 1:
+            self.send_attitude_target(t_s, thrust)
+
+    def send_attitude_target(self, t_s: float, thrust_n: float) -> None:
         xd, xd_dot, _ = self.fc.reference.at(t_s)
         q = euler_to_quaternion(xd[0], -xd[1], -xd[2])
         v = self.fc.vehicle
         thrust_max = len(v.motors) * v.thrust_coefficient * v.u_max
-        thrust = min(max(st.thrust / thrust_max, 0.0), 1.0)
+        thrust = min(max(thrust_n / thrust_max, 0.0), 1.0)
         self.sim.send(M.MAVLink_attitude_target_message(
             int(round(t_s * 1000)) & 0xFFFFFFFF, 0, q, xd_dot[0], -xd_dot[1], -xd_dot[2],
             thrust), self.last_ns)
@@ -350,6 +369,8 @@ class ControllerNode(NodeBase):
         mono = time.monotonic
         sim = self.sim
         next_hb = 0.0
+        self.go_fast()
+        fast = self.fast
         try:
             while not self.stop:
                 now = mono()
@@ -371,17 +392,33 @@ class ControllerNode(NodeBase):
                 self.tap.maybe_flush(now)
                 if not sim.wait(min(0.05, next_hb - now)):
                     continue
-                for m in sim.recv(self.last_ns):
-                    try:
-                        if m.get_msgId() == HIL_STATE_QUATERNION:   # m.id: a field
-                            self.handle_state(m)
-                        else:
-                            self.handle(m)
-                    except Exception as e:   # never crash on input
-                        self._handler_error(e)
+                if fast is not None:
+                    fast.receive()
+                else:
+                    self.dispatch(sim.recv(self.last_ns))
         finally:
             self.close()
         return 0
+
+    def dispatch(self, msgs) -> None:
+        for m in msgs:
+            try:
+                if m.get_msgId() == HIL_STATE_QUATERNION:   # m.id: a field
+                    self.handle_state(m)
+                else:
+                    self.handle(m)
+            except Exception as e:   # never crash on input
+                self._handler_error(e)
+
+    def go_fast(self) -> None:
+        """Answer states through :class:`FrameSteps` (one compiled call a step) where the link
+        is plain: a compiled law, no FDI (its supervisor is Python), no key (signing needs
+        HMAC), no impairment, a tap that takes frames in its block."""
+        sim = self.sim
+        if (FAST and self.law.compiled and type(self.law).frame is not None and self.fdi is None
+                and not self.signing_on and sim.impair is None and sim.send_hook is None
+                and not sim.stream and self.tap.fast):
+            self.fast = FrameSteps(self)
 
     def stats(self) -> dict:
         return {"process": "controller", "law": self.law_name, "steps": self.steps,
@@ -395,6 +432,69 @@ class ControllerNode(NodeBase):
         self._log(f"stopped after {self.steps} steps ({self.repeats} repeated states)")
         self.tap.close(self.stats())
         self.sim.close()
+
+
+class FrameSteps:
+    """The controller's answer to each new state in one compiled call (the law's ``frame``,
+    controllers/closedloop.py ``controller_frame``: frame checked and decoded, the law's step,
+    the answer framed, the row written, the frames and the row recorded in the tap's block),
+    on buffers made once, with ``recvfrom_into``/``sendto``. What it does not take (a repeated
+    or older state, an unusable one, any other message) goes through
+    :meth:`Endpoint.datagram` and :meth:`ControllerNode.dispatch` as before."""
+
+    def __init__(self, node: ControllerNode) -> None:
+        self.node = node
+        self.s = frame_scratch(len(node.law.INTERNALS))
+        self.tx = np.zeros(wire.MAV_MAX_FRAME, np.uint8)
+        self.txv = memoryview(self.tx)
+        self.rx = np.zeros(65536, np.uint8)
+        self.rxv = memoryview(self.rx)
+        tap = node.tap
+        # the row as controller_frame writes it is the row the schema announced
+        if node.row.size != 8 * self.s.row.shape[0]:
+            raise ValueError("the law's internals do not fit the row schema")
+        self.keep = (tap.keep, node.record_internals and tap.sock is not None)
+        self._frame = entry(type(node.law).frame, *self._args(), self.rx, 0, self.tx,
+                            (0, 0, 0, 0, 0), self.s, tap.block, tap.st, self.keep, 0)
+
+    def _args(self):
+        law, fc = self.node.law, self.node.fc
+        return ((law.g, law.model, law.dt, law.torque_limit, law.state),
+                (fc.const, fc.ref_offsets, fc.ref_sines, fc.lead))
+
+    def receive(self) -> None:
+        """Every datagram there now."""
+        node = self.node
+        ep = node.sim
+        tap = ep.tap
+        s, io, rx = self.s, self.s.io, self.rx
+        mav = ep.mav
+        for _ in range(64):
+            try:
+                n, addr = ep.sock.recvfrom_into(rx)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            if not ep.screen(self.rxv[:n], addr, node.last_ns):
+                continue
+            io[F_LAST_US] = -1 if node.cache_time is None else node.cache_time
+            io[F_RX_NS] = node.last_ns
+            law, ctl = self._args()
+            m = self._frame(law, ctl, rx, n, self.tx, (mav.seq, SYSID, COMPID, MODE, FLAGS), s,
+                            tap.block, tap.st, self.keep, time.time_ns())
+            if m == C_OTHER:
+                node.dispatch(ep.datagram(rx[:n].tobytes(), addr, node.last_ns, []))
+                continue
+            mav.seq = (mav.seq + 1) & 255
+            try:
+                ep.sock.sendto(self.txv[:m], ep.peer)
+            except OSError:   # not sent: its record out of the block (Endpoint.send_bytes)
+                ep.send_errors += 1
+                tap.cut(int(io[F_TX_START]), int(io[F_TX_END]), ep.link, TX)
+            node.answered(int(io[F_LAST_US]), float(s.row[0]), float(s.row[13]))
+            if tap.st[wire.T_POS] >= FLUSH_BYTES:
+                tap.flush()
 
 
 def register(sub) -> None:

@@ -3,8 +3,10 @@
 Every lockstep step sends one HIL_STATE_QUATERNION and one HIL_ACTUATOR_CONTROLS. pymavlink
 spends about 4 µs packing each (a header object, a CRC object, bytearray appends) and 7-11 µs
 parsing each (``parse_buffer`` walks the frame byte by byte state-machine style, then
-``decode``). :class:`FastCodec` does the same work with one ``struct`` call and the C CRC
-pymavlink itself uses (``fastcrc``), and is byte-compatible with it in both directions:
+``decode``). The frames are built and read by the compiled functions of ``core/wire.py``
+(``pack_state_frame``, ``parse_controls_frame`` ...), the ones the nodes' per-step fast paths
+call; this module is their shell for everything else (a resent state, a repeated answer,
+the general receive path), byte-compatible with pymavlink in both directions:
 
 * :meth:`FastCodec.pack` gives exactly ``msg.pack(mav)``'s bytes (MAVLink 2, trailing zero bytes
   of the payload stripped but at least one kept, CRC-16/MCRF4XX with the class's crc_extra),
@@ -21,72 +23,101 @@ signs nor checks signatures); :class:`~.transport.Endpoint` checks that per fram
 from __future__ import annotations
 
 import os
-import struct
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..mavcrc import crc16 as _crc16   # one CRC for the recorder and the sim link
+from ..core import wire
+from ..core.jit import Fast
 
 __all__ = ["FAST", "FastCodec", "SIM_CODECS", "decode_sim"]
 
-_V2_HEADER = struct.Struct("<BBBBBBBHB")   # magic, len, incompat, compat, seq, sys, comp, id
-_CRC = struct.Struct("<H")
-_HEADER_LEN = 10
+_U64 = (1 << 64) - 1
+
+
+def _buffers():
+    return (np.zeros(wire.MAV_MAX_FRAME, np.uint8), np.zeros(256, np.uint8),
+            np.zeros(wire.N_HDR, np.int64))
+
+
+_pack_state = Fast(wire.pack_state_frame, lambda: (_buffers()[0], 0, 0, 0, 0, np.zeros(7),
+                                                   np.zeros(wire.N_INTS, np.int64)))
+_pack_controls = Fast(wire.pack_controls_frame, lambda: (_buffers()[0], 0, 0, 0, 0,
+                                                         np.zeros(16), 0, 0))
+_parse_state = Fast(wire.parse_state_frame, lambda: (*_buffers()[:1], 0, *_buffers()[1:],
+                                                     np.zeros(7),
+                                                     np.zeros(wire.N_INTS, np.int64)))
+_parse_controls = Fast(wire.parse_controls_frame, lambda: (*_buffers()[:1], 0,
+                                                           *_buffers()[1:], np.zeros(16)))
+
+
+def _u64(v) -> int:
+    v = int(v)
+    if not 0 <= v <= _U64:
+        raise ValueError(f"not a uint64: {v}")
+    return v - (1 << 64) if v >> 63 else v   # the same bits as an int64
 
 
 class FastCodec:
-    """Pack and decode one message class (fields in pymavlink's constructor order)."""
+    """Pack and decode one of the two per-step message classes (fields in pymavlink's
+    constructor order), on the compiled frames of core/wire.py."""
 
     def __init__(self, cls) -> None:
         self.cls = cls
         self.msgid = cls.id
-        self.crc_extra = bytes([cls.crc_extra])
-        self.payload = cls.unpacker          # wire order, arrays spread out
-        self.size = cls.unpacker.size
-        self.zeros = bytes(self.size)
-        # constructor field i sits at wire slot orders[i]: (start in the flat tuple, length)
-        lengths = list(cls.lengths)
-        self.fields = [(sum(lengths[:o]), lengths[o]) for o in cls.orders]
-        # wire slot -> constructor field index, to flatten constructor arguments
-        self.wire = sorted(range(len(cls.orders)), key=lambda i: cls.orders[i])
-        self.arrays = [n > 1 for _, n in self.fields]
+        self.state = cls.id == wire.HIL_STATE_QUATERNION_ID
+        self.buf, self.pay, self.h = _buffers()
+        self.f = np.zeros(16 if not self.state else 7)
+        self.i = np.zeros(wire.N_INTS, np.int64)
 
     def pack(self, seq: int, src_system: int, src_component: int, args) -> bytes:
         """``cls(*args).pack(mav)`` with mav's seq, ids, unsigned."""
-        flat = []
-        for i in self.wire:
-            if self.arrays[i]:
-                flat.extend(args[i])
-            else:
-                flat.append(args[i])
-        payload = self.payload.pack(*flat).rstrip(b"\x00") or b"\x00"
-        mid = self.msgid
-        frame = _V2_HEADER.pack(0xFD, len(payload), 0, 0, seq, src_system, src_component,
-                                mid & 0xFFFF, mid >> 16) + payload
-        return frame + _CRC.pack(_crc16(self.crc_extra, _crc16(frame[1:])))
+        buf = self.buf
+        if self.state:
+            (tu, q, roll, pitch, yaw, lat, lon, alt, vx, vy, vz, ias, tas, xacc, yacc,
+             zacc) = args
+            f, i = self.f, self.i
+            f[0:4] = q
+            f[4], f[5], f[6] = roll, pitch, yaw
+            i[:] = (lat, lon, alt, vx, vy, vz, zacc, xacc, yacc, ias, tas)
+            n = _pack_state(buf, seq, src_system, src_component, _u64(tu), f, i)
+        else:
+            tu, controls, mode, flags = args
+            self.f[:] = controls
+            n = _pack_controls(buf, seq, src_system, src_component, _u64(tu), self.f,
+                               int(mode), _u64(flags))
+        return buf[:n].tobytes()
 
     def decode(self, data: bytes):
         """One whole unsigned MAVLink 2 frame of this class -> its pymavlink message, else None."""
         n = len(data)
-        if n < _HEADER_LEN + 3 or data[0] != 0xFD or data[2] or n != data[1] + _HEADER_LEN + 2:
+        if n > wire.MAV_MAX_FRAME:
             return None
-        if (data[7] | (data[8] << 8) | (data[9] << 16)) != self.msgid:
+        buf, h = self.buf, self.h
+        buf[:n] = np.frombuffer(data, np.uint8)
+        if self.state:
+            if not _parse_state(buf, n, self.pay, h, self.f, self.i):
+                return None
+        elif not _parse_controls(buf, n, self.pay, h, self.f):
             return None
-        crc = data[n - 2] | (data[n - 1] << 8)
-        if _crc16(self.crc_extra, _crc16(data[1:n - 2])) != crc:
-            return None
-        plen = data[1]
-        if plen >= self.size:
-            t = self.payload.unpack_from(data, _HEADER_LEN)
+        hv = h.tolist()
+        tu = hv[wire.H_TIME_LO] | (hv[wire.H_TIME_HI] << 32)
+        fl = self.f.tolist()
+        if self.state:
+            iv = self.i.tolist()
+            m = self.cls(tu, fl[0:4], fl[4], fl[5], fl[6], iv[wire.I_LAT], iv[wire.I_LON],
+                         iv[wire.I_ALT], iv[wire.I_VX], iv[wire.I_VY], iv[wire.I_VZ],
+                         iv[wire.I_IND_AIRSPEED], iv[wire.I_TRUE_AIRSPEED], iv[wire.I_XACC],
+                         iv[wire.I_YACC], iv[wire.I_ZACC])
         else:
-            t = self.payload.unpack(data[_HEADER_LEN:_HEADER_LEN + plen] + self.zeros[plen:])
-        m = self.cls(*[list(t[a:a + k]) if k > 1 else t[a] for a, k in self.fields])
+            m = self.cls(tu, fl, hv[wire.H_MODE],
+                         hv[wire.H_FLAGS_LO] | (hv[wire.H_FLAGS_HI] << 32))
         m._signed = False
         m._msgbuf = bytearray(data)
         m._payload = m._msgbuf[6:n - 2]
-        m._crc = crc
-        m._header = mavlink.MAVLink_header(self.msgid, 0, data[3], plen, data[4], data[5],
-                                           data[6])
+        m._crc = hv[wire.H_CRC]
+        m._header = mavlink.MAVLink_header(self.msgid, 0, hv[wire.H_COMPAT], hv[wire.H_LEN],
+                                           hv[wire.H_SEQ], hv[wire.H_SYS], hv[wire.H_COMP])
         return m
 
 
@@ -99,7 +130,7 @@ FAST = os.environ.get("QUADFTC_SIM_CODEC", "fast") != "pymavlink"
 
 def decode_sim(data: bytes):
     """A datagram holding one of the sim link's per-step messages -> its message, else None."""
-    if len(data) < _HEADER_LEN:
+    if len(data) < wire.MAV_HEADER_LEN:
         return None
     codec = SIM_CODECS.get(data[7] | (data[8] << 8) | (data[9] << 16))
     return None if codec is None else codec.decode(data)

@@ -97,6 +97,11 @@ class Guard:
             d["peer_takeovers"] = self.takeovers
         return d
 
+    @property
+    def settled(self) -> bool:
+        """No new peer on trial (after :meth:`pre`): the datagram is from the link's peer."""
+        return self._tentative is None
+
     # -- receiving ------------------------------------------------------------------------
     def _needs_signature(self, m) -> bool:
         mid = m.get_msgId()

@@ -22,8 +22,11 @@ import struct
 import sys
 import time
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from ..core import wire
+from ..core.jit import Fast
 from .fastmav import FAST, SIM_CODECS, decode_sim
 
 # -- recording stream records ----------------------------------------------------------------
@@ -39,55 +42,98 @@ LINK_ID = {n: i for i, n in enumerate(LINKS)}
 TX, RX = 0, 1
 DIRS = ("tx", "rx")
 
-_FLUSH_BYTES = 64 * 1024
+FLUSH_BYTES = 64 * 1024
+# the block the records are appended to: far more than a step writes between two flushes (a
+# lockstep step's frames and row are < 2 KiB; the shells flush past FLUSH_BYTES)
+_BLOCK_BYTES = 1 << 20
+
+_frame_into = Fast(wire.frame_into, lambda: (np.zeros(64, np.uint8), _tap_state(), True, 0, 0,
+                                             0, 0, np.zeros(1, np.uint8), 0))
+_record_into = Fast(wire.record_into, lambda: (np.zeros(64, np.uint8), _tap_state(), 0, 0, 0,
+                                               0, 0, np.zeros(1, np.uint8), 0))
+
+
+def _tap_state() -> np.ndarray:
+    return np.zeros(wire.T_COUNTS + 2 * len(LINKS), np.int64)
 
 
 class Tap:
     """Counts every frame per (link, direction) and, if given a stream, forwards it.
 
+    Records are appended to one preallocated block (``core.wire.record_into``: the stream's
+    one writer, which the nodes' per-step fast paths call from compiled code too) and sent
+    with ``sendall`` past 64 KiB or every ``flush_interval_s`` (:meth:`maybe_flush`).
     ``frames=False``: frames are counted only (the stream still carries the other records:
     hello, stats, rows, JSON); the counts go out with the stats, ``frames_recorded`` says which."""
+
+    # the nodes' compiled per-step paths may count and record frames in the block directly
+    # (a tap that must see each frame itself, recording.live's, says False)
+    fast = True
 
     def __init__(self, sock: socket.socket | None = None, flush_interval_s: float = 0.02,
                  frames: bool = True):
         self.sock = sock
         self.frames = frames
-        self.buf = bytearray()
-        self.counts: dict[tuple[int, int], int] = {}
+        self.keep = sock is not None and frames   # frames recorded, not only counted
+        self.block = np.zeros(_BLOCK_BYTES if sock is not None else 64, np.uint8)
+        self.st = _tap_state()                    # core.wire T_*: fill, counters
         self.flush_interval_s = flush_interval_s
         self._next_flush = time.monotonic() + flush_interval_s
         self.broken = False
 
-    # Hot path: one struct.pack_into-free append per frame.
+    def _room(self, n: int) -> None:
+        """Room for one record of ``n`` payload bytes (flushing, or for a record larger than
+        the block, a larger block)."""
+        need = wire.REC_HEADER_LEN + n
+        if self.st[wire.T_POS] + need > self.block.shape[0]:
+            self.flush()
+            if need > self.block.shape[0]:
+                self.block = np.zeros(need, np.uint8)
+
+    def cut(self, start: int, end: int, link: int, direction: int) -> None:
+        """Take back the frame recorded at ``block[start:end]`` (a frame the socket then
+        refused: Endpoint.send_bytes records only what went out), uncounted."""
+        st, b = self.st, self.block
+        pos = int(st[wire.T_POS])
+        if end > start:
+            b[start:pos - (end - start)] = b[end:pos].copy()
+            st[wire.T_POS] = pos - (end - start)
+        st[wire.T_COUNTS + 2 * link + direction] -= 1
+
+    def count(self, link: int, direction: int) -> None:
+        self.st[wire.T_COUNTS + 2 * link + direction] += 1
+
     def frame(self, link: int, direction: int, sim_ns: int, data: bytes) -> None:
-        key = (link, direction)
-        self.counts[key] = self.counts.get(key, 0) + 1
-        if self.sock is not None and self.frames:
-            self.buf += REC_HEADER.pack(K_FRAME, link, direction, sim_ns, time.time_ns(), len(data))
-            self.buf += data
-            if len(self.buf) >= _FLUSH_BYTES:
-                self.flush()
+        n = len(data)
+        if self.keep:
+            self._room(n)
+        _frame_into(self.block, self.st, self.keep, link, direction, sim_ns, time.time_ns(),
+                    np.frombuffer(data, np.uint8), n)
+        if self.st[wire.T_POS] >= FLUSH_BYTES:
+            self.flush()
 
     def record(self, kind: int, sim_ns: int, payload: bytes, link: int = 0) -> None:
         if self.sock is not None:
-            self.buf += REC_HEADER.pack(kind, link, 0, sim_ns, time.time_ns(), len(payload))
-            self.buf += payload
-            if len(self.buf) >= _FLUSH_BYTES:
+            n = len(payload)
+            self._room(n)
+            _record_into(self.block, self.st, kind, link, 0, sim_ns, time.time_ns(),
+                         np.frombuffer(payload, np.uint8), n)
+            if self.st[wire.T_POS] >= FLUSH_BYTES:
                 self.flush()
 
     def json(self, topic: str, obj: dict, sim_ns: int) -> None:
         self.record(K_JSON, sim_ns, topic.encode() + b"\n" + json.dumps(obj).encode())
 
     def flush(self) -> None:
-        if self.sock is None or not self.buf or self.broken:
-            self.buf.clear()
+        pos = int(self.st[wire.T_POS])
+        self.st[wire.T_POS] = 0
+        if self.sock is None or not pos or self.broken:
             return
         try:
-            self.sock.sendall(self.buf)
+            self.sock.sendall(memoryview(self.block)[:pos])
         except OSError:
             # The recorder is gone (parent died): nothing to keep the records for.
             self.broken = True
-        self.buf.clear()
 
     def maybe_flush(self, now: float) -> None:
         if now >= self._next_flush:
@@ -95,7 +141,8 @@ class Tap:
             self.flush()
 
     def counts_by_name(self) -> dict[str, int]:
-        return {f"{LINKS[lk]}/{DIRS[d]}": n for (lk, d), n in sorted(self.counts.items())}
+        c = self.st[wire.T_COUNTS:].tolist()
+        return {f"{LINKS[i // 2]}/{DIRS[i % 2]}": n for i, n in enumerate(c) if n}
 
     def close(self, stats: dict | None = None) -> None:
         if stats is not None:
@@ -352,7 +399,7 @@ class Endpoint:
             self._tcp_setup()
         if self.sock is None:
             return []
-        out = []
+        out: list = []
         mav = self.mav
         tap = self.tap
         for _ in range(64):
@@ -364,45 +411,61 @@ class Endpoint:
                         break
                 else:
                     data, addr = self.sock.recvfrom(65536)
-                    if self.guard is not None:   # peer policy (link/guard.py)
-                        if not self.guard.pre(self, addr):
-                            tap.frame(self.link, RX, sim_ns, data)
-                            continue
-                    elif self.kind == "udpin":
-                        self.peer = addr
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break
+            if not self.stream:
+                if self.screen(data, addr, sim_ns):
+                    self.datagram(data, addr, sim_ns, out)
+                continue
             self.last_rx = time.monotonic()
-            if self.stream:
+            msgs = mav.parse_buffer(data) or []
+            for m in msgs:
+                if m.get_msgId() >= 0:
+                    tap.frame(self.link, RX, sim_ns, bytes(m.get_msgbuf()))
+            if self.guard is not None:
+                out.extend(self.guard.accept(self, msgs, None))
+                continue
+            out.extend(m for m in msgs if m.get_msgId() >= 0)
+        return out
+
+    def screen(self, data, addr, sim_ns: int) -> bool:
+        """A UDP datagram from ``addr`` before it is parsed: the peer policy (link/guard.py;
+        without a guard a udpin link answers the last sender). False: dropped as foreign
+        (counted, recorded). The nodes' fast paths call this too, then :meth:`datagram` for
+        what they do not handle themselves."""
+        if self.guard is not None:
+            if not self.guard.pre(self, addr):
+                self.tap.frame(self.link, RX, sim_ns, data)
+                return False
+        elif self.kind == "udpin":
+            self.peer = addr
+        self.last_rx = time.monotonic()
+        return True
+
+    def datagram(self, data: bytes, addr, sim_ns: int, out: list) -> list:
+        """One screened UDP datagram: recorded, parsed (the per-step sim messages by
+        ``fastmav``, everything else by pymavlink), its accepted messages appended to
+        ``out`` (returned)."""
+        mav = self.mav
+        self.tap.frame(self.link, RX, sim_ns, data)
+        m = decode_sim(data) if FAST and mav.signing.secret_key is None else None
+        if m is not None:
+            msgs = [m]
+        else:
+            try:
                 msgs = mav.parse_buffer(data) or []
-                for m in msgs:
-                    if m.get_msgId() >= 0:
-                        tap.frame(self.link, RX, sim_ns, bytes(m.get_msgbuf()))
-                if self.guard is not None:
-                    out.extend(self.guard.accept(self, msgs, None))
-                    continue
-                out.extend(m for m in msgs if m.get_msgId() >= 0)
-            else:
-                tap.frame(self.link, RX, sim_ns, data)
-                # the per-step sim messages without pymavlink's parser (same message objects)
-                m = decode_sim(data) if FAST and mav.signing.secret_key is None else None
-                if m is not None:
-                    msgs = [m]
-                else:
-                    try:
-                        msgs = mav.parse_buffer(data) or []
-                    except Exception:
-                        msgs = []
-                    if mav.buf_len():
-                        _reset_parser(mav)
-                if self.guard is not None:   # drop counters, signatures (link/guard.py)
-                    out.extend(self.guard.accept(self, msgs, addr))
-                    continue
-                for m in msgs:
-                    if m.get_msgId() >= 0:
-                        out.append(m)
+            except Exception:
+                msgs = []
+            if mav.buf_len():
+                _reset_parser(mav)
+        if self.guard is not None:   # drop counters, signatures (link/guard.py)
+            out.extend(self.guard.accept(self, msgs, addr))
+            return out
+        for m in msgs:
+            if m.get_msgId() >= 0:
+                out.append(m)
         return out
 
     def _drop_tcp(self) -> None:

@@ -117,6 +117,8 @@ class VehicleNode(NodeBase):
         self.rtf = 0.0
         self.last_faults = self.plant.faults.snapshot()
         self._record_faults()
+        if not self.px4:
+            self.simlink.go_fast(self.plant)
 
     # -- helpers --------------------------------------------------------------------------
     def _pause_step(self, t: float) -> int | None:
@@ -442,6 +444,7 @@ class VehicleNode(NodeBase):
         mono = time.monotonic
         deadline = mono() + self.timeout_s
         controls = None
+        fast = None if self.px4 else link.fast   # (simlink.HalfSteps)
         while controls is None:
             now = mono()
             if now >= self.next_hk:
@@ -455,7 +458,14 @@ class VehicleNode(NodeBase):
                 continue
             if not sim.wait(min(deadline, self.next_hk) - now):
                 continue
-            for m in sim.recv(ns):
+            if fast is not None:
+                msgs = fast.receive(plant, awaited, ns)
+                if msgs is True:   # the answer, flown in the compiled call
+                    self.steps_lockstep += 1
+                    return
+            else:
+                msgs = sim.recv(ns)
+            for m in msgs:
                 if m.get_msgId() == HIL_ACTUATOR_CONTROLS:   # not m.id: a field
                     if controls is None and link.answers(m, awaited):
                         controls = m.controls
@@ -476,8 +486,8 @@ class VehicleNode(NodeBase):
         base_t, base_k = self.rt_base
         t_next = base_t + (k + 1 - base_k) * period
         sim.spin_s = 0.0
-        hil = self.simlink.send_state(plant)
-        awaited = hil.time_usec
+        self.simlink.send_state(plant)
+        awaited = plant.time_usec
         ns = awaited * 1000
         got_current = False
         newest = None

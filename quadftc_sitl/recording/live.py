@@ -184,6 +184,8 @@ def live_tap(tap, address: str | None, motors, quiet: bool = False):
     decode = fast_decoder()
 
     class LiveTap(Tap):
+        fast = False   # every frame through frame() below: what --live serves is decoded here
+
         def frame(self, link, direction, sim_ns, data):
             Tap.frame(self, link, direction, sim_ns, data)
             w = table.get((link, direction))
