@@ -1199,7 +1199,7 @@ PROFILE_KINDS = {   # cProfile's names of the calls that are not our Python
     "send": ("'sendto' of '_socket.socket'", "'sendall' of '_socket.socket'",
              "'send' of '_socket.socket'"),
     "recv": ("'recvfrom' of '_socket.socket'", "'recv' of '_socket.socket'",
-             "'recv_into' of '_socket.socket'"),
+             "'recv_into' of '_socket.socket'", "'recvfrom_into' of '_socket.socket'"),
 }
 
 

@@ -110,8 +110,7 @@ class Px4SimLink:
 
     def _send_frame(self, t_us: int) -> None:
         self.frame_sock = self.ep.sock
-        for m in self.last_frame:
-            self.ep.send(m, t_us * 1000)
+        self.ep.send_together(self.last_frame, t_us * 1000)
 
     def resend(self, t_us) -> None:
         """TCP loses nothing on a connection; a frame sent to a peer that has since gone is

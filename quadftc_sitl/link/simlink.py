@@ -156,11 +156,11 @@ class HalfSteps:
     def receive(self, plant, awaited_us: int, sim_ns: int):
         """Read datagrams until one is the answer to ``awaited_us`` (flown: True) or one is not
         for the compiled path (its messages, a list, from Endpoint.datagram); [] if nothing
-        (more) is there."""
+        (more) is there; at most 64 a call, as Endpoint.recv (housekeeping runs between)."""
         ep = self.ep
         tap = ep.tap
         rx = self.rx
-        while True:
+        for _ in range(64):
             try:
                 n, addr = ep.sock.recvfrom_into(rx)
             except (BlockingIOError, InterruptedError):
@@ -182,3 +182,4 @@ class HalfSteps:
                         tap.flush()
                     return True
             return ep.datagram(rx[:n].tobytes(), addr, sim_ns, [])
+        return []

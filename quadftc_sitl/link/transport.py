@@ -321,6 +321,34 @@ class Endpoint:
         self.send_bytes(buf, sim_ns)
         return buf
 
+    def send_together(self, msgs, sim_ns: int) -> bool:
+        """Several messages, each packed and recorded as its own frame; on a TCP link in one
+        ``sendall`` (one segment, one wake-up of the peer instead of one per message: PX4's
+        sensor frame is HIL_SENSOR with HIL_GPS / HIL_STATE_QUATERNION beside it)."""
+        if not self.stream:
+            return all([self.send(m, sim_ns) is not None for m in msgs])
+        mav = self.mav
+        bufs = []
+        for m in msgs:
+            bufs.append(m.pack(mav))
+            mav.seq = (mav.seq + 1) & 255
+        if self.sock is None:
+            return False
+        try:
+            self.sock.setblocking(True)
+            try:
+                self.sock.sendall(b"".join(bufs))
+            finally:
+                self.sock.setblocking(False)
+        except OSError as e:
+            self.send_errors += 1
+            if e.errno in (errno.EPIPE, errno.ECONNRESET):
+                self._drop_tcp()
+            return False
+        for b in bufs:
+            self.tap.frame(self.link, TX, sim_ns, b)
+        return True
+
     def send_fields(self, msgid: int, args, sim_ns: int) -> bytes | None:
         """``send(cls(*args))`` for the sim link's per-step messages, the same bytes without
         building the message object (``fastmav``); pymavlink when it would sign."""
