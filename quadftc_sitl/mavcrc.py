@@ -1,6 +1,6 @@
-"""MAVLink's frame CRC, one for the sim-link codec (``link/fastmav.py``) and the recorder's
-fast decoder (``recording/fastdecode.py``): neutral ground, so neither package imports the
-other."""
+"""MAVLink's frame CRC for the recorder's fast decoder (``recording/fastdecode.py``), the C one
+pymavlink uses. (The sim link's two per-step messages are framed in compiled code,
+``core/wire.py`` ``crc_x25``, which tests/test_link_fastmav.py checks against pymavlink.)"""
 from __future__ import annotations
 
 from typing import Any

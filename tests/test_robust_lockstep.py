@@ -61,3 +61,29 @@ def test_ground_station_gone_changes_nothing(clean):
     assert st["exit_codes"] == {"vehicle": 0, "controller": 0}
     assert st["vehicle"]["counts"].get("gcs/tx", 0) > 0   # it kept sending, unbothered
     assert np.isfinite(r["logs"][LAW].attitude).all()
+
+
+@pytest.mark.parametrize("side", ["vehicle", "controller"])
+def test_impaired_one_side_the_other_on_its_compiled_path(clean, side):
+    """Only one side's sends impaired: the other side stays on its one-compiled-call path
+    (link/simlink.py HalfSteps, link/controller_node.py FrameSteps) and must hand every
+    duplicated, reordered or late frame to the general path (a repeated state answered from
+    the cache, a stale answer counted): the flight is still identical, the recording whole."""
+    d, path, ref = clean
+    r = run_flights(str(path), [LAW], out=str(d / f"impaired-{side}"), gcs="none", quiet=True,
+                    progress=False, report=False,
+                    link_options=LinkOptions(impair="loss=0.1,dup=0.05,reorder=0.05,seed=2",
+                                             timeout_ms=2.0, impair_side=side))
+    assert_same_flight(ref["logs"][LAW], r["logs"][LAW])
+    mcap = r["results"][LAW]["mcap"]
+    st = stats_of(mcap)
+    v, c = st["vehicle"], st["controller"]
+    assert v["steps"] == c["steps"] == 1000
+    impaired, other = (v, c) if side == "vehicle" else (c, v)
+    assert impaired["impair"]["duplicated"] > 0 and other["impair"] is None
+    if side == "vehicle":
+        assert c["repeats"] > 0 or c["stale_states"] > 0   # duplicates reached the controller
+    else:
+        assert v["stale"] > 0                                # duplicated answers, counted
+    assert v["handler_errors"] == c["handler_errors"] == 0 and v["refused"] == 0
+    assert_recording_complete(mcap)

@@ -22,12 +22,28 @@ import struct
 import sys
 import time
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from ..core import wire
-from ..core.jit import Fast
-from .fastmav import FAST, SIM_CODECS, decode_sim
+# numpy, the compiled core's frames and the record writer: loaded with the first Tap or Endpoint
+# (:func:`_load`), so that a reader of connection strings (``quadftc replay``) loads no numba
+np = wire = None
+FAST = SIM_CODECS = decode_sim = _frame_into = _record_into = None
+
+
+def _load() -> None:
+    global np, wire, FAST, SIM_CODECS, decode_sim, _frame_into, _record_into
+    if wire is not None:
+        return
+    import numpy
+    from ..core import wire as core_wire
+    from ..core.jit import Fast
+    from . import fastmav
+    np, wire = numpy, core_wire
+    FAST, SIM_CODECS, decode_sim = fastmav.FAST, fastmav.SIM_CODECS, fastmav.decode_sim
+    _frame_into = Fast(wire.frame_into, lambda: (np.zeros(64, np.uint8), _tap_state(), True,
+                                                 0, 0, 0, 0, np.zeros(1, np.uint8), 0))
+    _record_into = Fast(wire.record_into, lambda: (np.zeros(64, np.uint8), _tap_state(), 0, 0,
+                                                   0, 0, 0, np.zeros(1, np.uint8), 0))
 
 # -- recording stream records ----------------------------------------------------------------
 # header: kind u8, link u8, direction u8, pad, sim_ns i64, wall_ns i64, payload length u32
@@ -46,12 +62,6 @@ FLUSH_BYTES = 64 * 1024
 # the block the records are appended to: far more than a step writes between two flushes (a
 # lockstep step's frames and row are < 2 KiB; the shells flush past FLUSH_BYTES)
 _BLOCK_BYTES = 1 << 20
-
-_frame_into = Fast(wire.frame_into, lambda: (np.zeros(64, np.uint8), _tap_state(), True, 0, 0,
-                                             0, 0, np.zeros(1, np.uint8), 0))
-_record_into = Fast(wire.record_into, lambda: (np.zeros(64, np.uint8), _tap_state(), 0, 0, 0,
-                                               0, 0, np.zeros(1, np.uint8), 0))
-
 
 def _tap_state() -> np.ndarray:
     return np.zeros(wire.T_COUNTS + 2 * len(LINKS), np.int64)
@@ -72,6 +82,7 @@ class Tap:
 
     def __init__(self, sock: socket.socket | None = None, flush_interval_s: float = 0.02,
                  frames: bool = True):
+        _load()
         self.sock = sock
         self.frames = frames
         self.keep = sock is not None and frames   # frames recorded, not only counted
@@ -249,6 +260,7 @@ class Endpoint:
 
     def __init__(self, url: str, link: str, tap: Tap, src_system: int = 1, src_component: int = 1,
                  telemetry: bool = True, connect_timeout_s: float = 10.0):
+        _load()
         self.kind, self.host, self.port = parse_url(url)
         self.link = LINK_ID[link]
         self.name = link
