@@ -167,11 +167,14 @@ def flipped(tmp_path_factory):
     d = tmp_path_factory.mktemp("flip")
     sc = d / "flip.toml"
     # 1.5 s: it rolls over by about 0.45 s (in process: |roll| > 3 rad at 0.444 s), then a
-    # second of ground-station attitude from a tumbling vehicle
+    # second of ground-station attitude from a tumbling vehicle. Paced (--speed 2: half a
+    # second of wall time after the roll-over): the telemetry stream runs on the wall clock
+    # (ATTITUDE at 25 Hz), and lockstep flies that second in a few tens of milliseconds.
     sc.write_text(FLIP.format(duration=1.5, vehicle=DEFAULT_VEHICLE.as_posix()))
     port = free_udp_port()   # the ground-station link: telemetry goes out (nobody listens)
     r = subprocess.run([*CLI, "run", str(sc), "--law", "smc", "--out", str(d / "out"),
-                        "--gcs", f"udpout:127.0.0.1:{port}", "--quiet", "--no-figures"],
+                        "--gcs", f"udpout:127.0.0.1:{port}", "--quiet", "--no-figures",
+                        "--speed", "2"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     return {"stdout": r.stdout, "mcap": d / "out" / "flip" / "smc.mcap",
