@@ -496,19 +496,6 @@ def get_uint(buf, off, nbytes):
 
 
 @njit
-def get_int(buf, off, nbytes):
-    """A signed little-endian integer of ``nbytes`` (2 or 4) bytes."""
-    v = get_uint(buf, off, nbytes)
-    half = np.int64(1) << (8 * nbytes - 1)
-    return v - 2 * half if v >= half else v
-
-
-@njit
-def get_f32(buf, off):
-    return float(np.uint32(get_uint(buf, off, 4)).view(np.float32))
-
-
-@njit
 def finish_frame(buf, msgid, full_len, crc_extra, seq, sysid, compid):
     """The payload is at ``buf[10:10 + full_len]``: cut its trailing zeros (one kept), write
     the header and the CRC. Returns the frame's length."""
@@ -593,23 +580,28 @@ def check_frame(buf, n, msgid, full_len, crc_extra, pay, h):
 @njit
 def parse_state_frame(buf, n, pay, h, f, i):
     """A HIL_STATE_QUATERNION frame (see :func:`check_frame`) -> its header ``h`` and fields
-    ``f`` (F_*), ``i`` (I_*, N_INTS); False (nothing usable) for anything else."""
+    ``f`` (F_*), ``i`` (I_*, N_INTS); False (nothing usable) for anything else. ``pay``: a
+    payload buffer of a size the views below divide (256 bytes)."""
     if not check_frame(buf, n, HIL_STATE_QUATERNION_ID, HIL_STATE_QUATERNION_LEN,
                        HIL_STATE_QUATERNION_CRC, pay, h):
         return False
+    # the payload's fields through typed views of ``pay`` (every field sits at a multiple of
+    # its size; a little-endian machine, as numba's targets are)
+    pf, p32, p16 = pay.view(np.float32), pay.view(np.int32), pay.view(np.int16)
+    pu16 = pay.view(np.uint16)
     for k in range(7):
-        f[k] = get_f32(pay, 8 + 4 * k)
-    i[I_LAT] = get_int(pay, 36, 4)
-    i[I_LON] = get_int(pay, 40, 4)
-    i[I_ALT] = get_int(pay, 44, 4)
-    i[I_VX] = get_int(pay, 48, 2)
-    i[I_VY] = get_int(pay, 50, 2)
-    i[I_VZ] = get_int(pay, 52, 2)
-    i[I_IND_AIRSPEED] = get_uint(pay, 54, 2)
-    i[I_TRUE_AIRSPEED] = get_uint(pay, 56, 2)
-    i[I_XACC] = get_int(pay, 58, 2)
-    i[I_YACC] = get_int(pay, 60, 2)
-    i[I_ZACC] = get_int(pay, 62, 2)
+        f[k] = pf[2 + k]        # from byte 8
+    i[I_LAT] = p32[9]           # bytes 36, 40, 44
+    i[I_LON] = p32[10]
+    i[I_ALT] = p32[11]
+    i[I_VX] = p16[24]           # bytes 48 .. 62
+    i[I_VY] = p16[25]
+    i[I_VZ] = p16[26]
+    i[I_IND_AIRSPEED] = pu16[27]
+    i[I_TRUE_AIRSPEED] = pu16[28]
+    i[I_XACC] = p16[29]
+    i[I_YACC] = p16[30]
+    i[I_ZACC] = p16[31]
     return True
 
 
@@ -622,8 +614,9 @@ def parse_controls_frame(buf, n, pay, h, controls):
         return False
     h[H_FLAGS_LO] = get_uint(pay, 8, 4)
     h[H_FLAGS_HI] = get_uint(pay, 12, 4)
+    pf = pay.view(np.float32)
     for k in range(16):
-        controls[k] = get_f32(pay, 16 + 4 * k)
+        controls[k] = pf[4 + k]   # from byte 16
     h[H_MODE] = pay[80]
     return True
 
