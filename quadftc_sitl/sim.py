@@ -75,8 +75,9 @@ def _warm_frames(fc: FlightController, plant: Plant) -> None:
     block, tap = np.zeros(1 << 16, u8), np.zeros(wire.T_COUNTS + 10, i64)
     f, i = np.zeros(7), np.zeros(wire.N_INTS, i64)
     pay, h = np.zeros(256, u8), np.zeros(wire.N_HDR, i64)
-    n = core_plant.vehicle_state_frame(plant.const, plant.arrays, 0, 0, 0, 0, f, i, tx, block,
-                                       tap, True, 0, 0, 0)
+    wire.pack_state_frame(tx, pay, 0, 0, 0, 0, f, i)
+    n = core_plant.vehicle_state_frame(plant.const, plant.arrays, 0, 0, 0, 0, f, i, pay, tx,
+                                       block, tap, True, 0, 0, 0)
     wire.parse_state_frame(tx, n, pay, h, f, i)
     s = frame_scratch(len(law.INTERNALS))
     s.io[0] = -1
@@ -86,7 +87,7 @@ def _warm_frames(fc: FlightController, plant: Plant) -> None:
     core_plant.vehicle_controls_frame(plant.const, plant.arrays, 0, rx, m, 0, pay, h,
                                       np.zeros(wire.N_CONTROLS), np.zeros(4), block, tap, True, 0,
                                       0, 0)
-    wire.pack_controls_frame(tx, 0, 0, 0, 0, np.zeros(wire.N_CONTROLS), 0, 0)
+    wire.pack_controls_frame(tx, pay, 0, 0, 0, 0, np.zeros(wire.N_CONTROLS), 0, 0)
     wire.parse_controls_frame(tx, m, pay, h, np.zeros(wire.N_CONTROLS))
     wire.record_into(block, tap, 0, 0, 0, 0, 0, tx, 0)
     fc.reset()

@@ -149,7 +149,7 @@ for k in range(20):
     i = np.array([rng.randrange(-2**31, 2**31) for _ in range(3)]
                  + [rng.randrange(-2**15, 2**15) for _ in range(6)]
                  + [rng.randrange(2**16) for _ in range(2)], dtype=np.int64)
-    n = wire.pack_state_frame(buf, k, 1, 1, 1000 * k, f, i)
+    n = wire.pack_state_frame(buf, pay, k, 1, 1, 1000 * k, f, i)
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1); mav.seq = k
     ref = M.MAVLink_hil_state_quaternion_message(1000 * k, list(f[:4]), f[4], f[5], f[6],
         *i[:6].tolist(), i[9], i[10], i[7], i[8], i[6]).pack(mav)
@@ -158,7 +158,7 @@ for k in range(20):
     assert wire.parse_state_frame(buf, n, pay, h, f2, i2)
     assert (f2 == f).all() and (i2 == i).all()
     c = np.array([f32(rng.random()) for _ in range(16)])
-    n = wire.pack_controls_frame(buf, k, 1, 191, 1000 * k, c, 129, 1)
+    n = wire.pack_controls_frame(buf, pay, k, 1, 191, 1000 * k, c, 129, 1)
     mav = M.MAVLink(None, srcSystem=1, srcComponent=191); mav.seq = k
     assert bytes(buf[:n]) == bytes(M.MAVLink_hil_actuator_controls_message(
         1000 * k, list(c), 129, 1).pack(mav))

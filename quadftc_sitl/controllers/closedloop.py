@@ -134,7 +134,7 @@ def closed_loop(law_step, law_internals, law, ctl, plant, events, k0, k1, out):
 
 class FrameScratch(NamedTuple):
     """The controller process's preallocated arrays for :func:`controller_frame`."""
-    pay: np.ndarray             # (256,) uint8: the state frame's payload, zero-extended
+    pay: np.ndarray             # (256,) uint8: the frames' payloads (the state's zero-extended)
     hdr: np.ndarray             # (N_HDR,) int64: its header (core.wire H_*)
     f: np.ndarray               # (7,) its float fields
     i: np.ndarray               # (N_INTS,) int64: its integer fields
@@ -189,7 +189,7 @@ def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block
     ut = controller_core(law_step, law, ctl, s.obs, s.ref, s.tau, s.wrench, s.u, s.err,
                          s.u_speed, s.controls)
     seq, sysid, compid, mode, flags = ids
-    m = pack_controls_frame(tx, seq, sysid, compid, tu, s.controls, mode, flags)
+    m = pack_controls_frame(tx, s.pay, seq, sysid, compid, tu, s.controls, mode, flags)
     ns = tu * 1000
     keep_frames, keep_row = keep
     frame_into(block, tap, keep_frames, 1, 1, io[F_RX_NS], wall_ns, rx, n)

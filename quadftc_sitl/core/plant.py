@@ -161,15 +161,15 @@ V_STEPPED, V_REFUSED, V_OTHER = 0, 1, 2
 
 
 @njit
-def vehicle_state_frame(c, a, time_usec, seq, sysid, compid, f, i, tx, block, tap, keep, link,
-                        sim_ns, wall_ns):
+def vehicle_state_frame(c, a, time_usec, seq, sysid, compid, f, i, pay, tx, block, tap, keep,
+                        link, sim_ns, wall_ns):
     """The vehicle's half step out, in one call: the plant's state as a HIL_STATE_QUATERNION
     frame in ``tx`` (:func:`encode_plant_into`, ``core.wire.pack_state_frame``), counted and
     (``keep``) recorded on ``link`` tx. Returns the frame's length, 0 if the state is not
     finite (nothing written: the shell's path raises)."""
     if not encode_plant_into(c, a, f, i):
         return 0
-    n = pack_state_frame(tx, seq, sysid, compid, time_usec, f, i)
+    n = pack_state_frame(tx, pay, seq, sysid, compid, time_usec, f, i)
     frame_into(block, tap, keep, link, 0, sim_ns, wall_ns, tx, n)
     return n
 

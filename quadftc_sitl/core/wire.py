@@ -481,13 +481,6 @@ def put_int(buf, off, v, nbytes):
 
 
 @njit
-def put_f32(buf, off, v):
-    """``v`` as float32 (round to nearest even, as ``struct.pack('<f')``), little-endian."""
-    bits = np.int64(np.float32(v).view(np.uint32))
-    put_int(buf, off, bits, 4)
-
-
-@njit
 def get_uint(buf, off, nbytes):
     v = np.int64(0)
     for k in range(nbytes):
@@ -517,37 +510,51 @@ def finish_frame(buf, msgid, full_len, crc_extra, seq, sysid, compid):
 
 
 @njit
-def pack_state_frame(buf, seq, sysid, compid, time_usec, f, i):
+def _payload_into(buf, pay, full_len):
+    """The payload assembled in ``pay`` behind the header in ``buf``."""
+    for k in range(full_len):
+        buf[MAV_HEADER_LEN + k] = pay[k]
+
+
+@njit
+def pack_state_frame(buf, pay, seq, sysid, compid, time_usec, f, i):
     """HIL_STATE_QUATERNION (``f``: F_* float fields, ``i``: I_* integer fields, N_INTS of
-    them) as a MAVLink 2 frame into ``buf``; returns its length."""
-    o = MAV_HEADER_LEN
-    put_int(buf, o, time_usec, 8)
+    them) as a MAVLink 2 frame into ``buf``; returns its length. The payload is assembled in
+    ``pay`` (256 bytes) through typed views, as :func:`parse_state_frame` reads it."""
+    pu32, pf, p32 = pay.view(np.uint32), pay.view(np.float32), pay.view(np.int32)
+    p16, pu16 = pay.view(np.int16), pay.view(np.uint16)
+    pu32[0] = time_usec & 0xFFFFFFFF
+    pu32[1] = (time_usec >> 32) & 0xFFFFFFFF
     for k in range(7):
-        put_f32(buf, o + 8 + 4 * k, f[k])
-    put_int(buf, o + 36, i[I_LAT], 4)
-    put_int(buf, o + 40, i[I_LON], 4)
-    put_int(buf, o + 44, i[I_ALT], 4)
-    put_int(buf, o + 48, i[I_VX], 2)
-    put_int(buf, o + 50, i[I_VY], 2)
-    put_int(buf, o + 52, i[I_VZ], 2)
-    put_int(buf, o + 54, i[I_IND_AIRSPEED], 2)
-    put_int(buf, o + 56, i[I_TRUE_AIRSPEED], 2)
-    put_int(buf, o + 58, i[I_XACC], 2)
-    put_int(buf, o + 60, i[I_YACC], 2)
-    put_int(buf, o + 62, i[I_ZACC], 2)
+        pf[2 + k] = f[k]        # float32, rounded to nearest even as struct.pack('<f')
+    p32[9] = i[I_LAT]
+    p32[10] = i[I_LON]
+    p32[11] = i[I_ALT]
+    p16[24] = i[I_VX]
+    p16[25] = i[I_VY]
+    p16[26] = i[I_VZ]
+    pu16[27] = i[I_IND_AIRSPEED]
+    pu16[28] = i[I_TRUE_AIRSPEED]
+    p16[29] = i[I_XACC]
+    p16[30] = i[I_YACC]
+    p16[31] = i[I_ZACC]
+    _payload_into(buf, pay, HIL_STATE_QUATERNION_LEN)
     return finish_frame(buf, HIL_STATE_QUATERNION_ID, HIL_STATE_QUATERNION_LEN,
                         HIL_STATE_QUATERNION_CRC, seq, sysid, compid)
 
 
 @njit
-def pack_controls_frame(buf, seq, sysid, compid, time_usec, controls, mode, flags):
+def pack_controls_frame(buf, pay, seq, sysid, compid, time_usec, controls, mode, flags):
     """HIL_ACTUATOR_CONTROLS (16 ``controls``) as a MAVLink 2 frame into ``buf``; its length."""
-    o = MAV_HEADER_LEN
-    put_int(buf, o, time_usec, 8)
-    put_int(buf, o + 8, flags, 8)
+    pu32, pf = pay.view(np.uint32), pay.view(np.float32)
+    pu32[0] = time_usec & 0xFFFFFFFF
+    pu32[1] = (time_usec >> 32) & 0xFFFFFFFF
+    pu32[2] = flags & 0xFFFFFFFF
+    pu32[3] = (flags >> 32) & 0xFFFFFFFF
     for k in range(16):
-        put_f32(buf, o + 16 + 4 * k, controls[k])
-    buf[o + 80] = mode & 0xFF
+        pf[4 + k] = controls[k]
+    pay[80] = mode & 0xFF
+    _payload_into(buf, pay, HIL_ACTUATOR_CONTROLS_LEN)
     return finish_frame(buf, HIL_ACTUATOR_CONTROLS_ID, HIL_ACTUATOR_CONTROLS_LEN,
                         HIL_ACTUATOR_CONTROLS_CRC, seq, sysid, compid)
 

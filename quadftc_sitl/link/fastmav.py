@@ -40,9 +40,9 @@ def _buffers():
             np.zeros(wire.N_HDR, np.int64))
 
 
-_pack_state = Fast(wire.pack_state_frame, lambda: (_buffers()[0], 0, 0, 0, 0, np.zeros(7),
+_pack_state = Fast(wire.pack_state_frame, lambda: (*_buffers()[:2], 0, 0, 0, 0, np.zeros(7),
                                                    np.zeros(wire.N_INTS, np.int64)))
-_pack_controls = Fast(wire.pack_controls_frame, lambda: (_buffers()[0], 0, 0, 0, 0,
+_pack_controls = Fast(wire.pack_controls_frame, lambda: (*_buffers()[:2], 0, 0, 0, 0,
                                                          np.zeros(16), 0, 0))
 _parse_state = Fast(wire.parse_state_frame, lambda: (*_buffers()[:1], 0, *_buffers()[1:],
                                                      np.zeros(7),
@@ -80,12 +80,12 @@ class FastCodec:
             f[0:4] = q
             f[4], f[5], f[6] = roll, pitch, yaw
             i[:] = (lat, lon, alt, vx, vy, vz, zacc, xacc, yacc, ias, tas)
-            n = _pack_state(buf, seq, src_system, src_component, _u64(tu), f, i)
+            n = _pack_state(buf, self.pay, seq, src_system, src_component, _u64(tu), f, i)
         else:
             tu, controls, mode, flags = args
             self.f[:] = controls
-            n = _pack_controls(buf, seq, src_system, src_component, _u64(tu), self.f,
-                               int(mode), _u64(flags))
+            n = _pack_controls(buf, self.pay, seq, src_system, src_component, _u64(tu),
+                               self.f, int(mode), _u64(flags))
         return buf[:n].tobytes()
 
     def decode(self, data: bytes):

@@ -120,7 +120,7 @@ class HalfSteps:
         tap = ep.tap
         # entry points for these types (core/jit.py), loaded now rather than on the first step
         self._state = entry(core_plant.vehicle_state_frame, plant.const, plant.arrays, 0, 0, 0, 0,
-                            self.f, self.i, self.tx, tap.block, tap.st, True, 0, 0, 0)
+                            self.f, self.i, self.pay, self.tx, tap.block, tap.st, True, 0, 0, 0)
         self._controls = entry(core_plant.vehicle_controls_frame, plant.const, plant.arrays, 0,
                                self.rx, 0, 0, self.pay, self.h, self.controls, self.u,
                                tap.block, tap.st, True, 0, 0, 0)
@@ -137,8 +137,8 @@ class HalfSteps:
         st = tap.st
         pos = int(st[wire.T_POS])
         n = self._state(plant.const, plant.arrays, tu, mav.seq, mav.srcSystem, mav.srcComponent,
-                        self.f, self.i, self.tx, tap.block, st, tap.keep, ep.link, ns,
-                        time.time_ns())
+                        self.f, self.i, self.pay, self.tx, tap.block, st, tap.keep, ep.link,
+                        ns, time.time_ns())
         if not n:
             return False
         mav.seq = (mav.seq + 1) & 255
