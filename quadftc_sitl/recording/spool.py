@@ -78,6 +78,29 @@ def open_spool(mcap_path) -> Path:
     return d
 
 
+def split_records(buf, put) -> int:
+    """``put((kind, link, direction, sim_ns, wall_ns, payload))`` for every whole record at the
+    start of ``buf``; returns the bytes they take (a record cut short is left for later)."""
+    hdr = _stream().REC_HEADER
+    hl, unpack = hdr.size, hdr.unpack_from
+    off, n = 0, len(buf)
+    while n - off >= hl:
+        kind, link, d, sim_ns, wall_ns, ln = unpack(buf, off)
+        if n - off - hl < ln:
+            break
+        put((kind, link, d, sim_ns, wall_ns, bytes(buf[off + hl:off + hl + ln])))
+        off += hl + ln
+    return off
+
+
+def read_records(path) -> list[tuple]:
+    """Every whole record of one spool file; a record cut short by a crash (the file's tail)
+    is left out."""
+    out: list[tuple] = []
+    split_records(Path(path).read_bytes(), out.append)
+    return out
+
+
 class RecordApplier:
     """Writes one source's records into a FlightRecorder: the single place that knows what each
     record kind becomes in the MCAP (used while flying with ``--live``, and by :func:`derive`).
@@ -137,7 +160,6 @@ class Deriver:
         from .topics import FAULTS_SCHEMA, FAULTS_TOPIC
         t = _stream()
         self.K_HELLO, self.K_STATS = t.K_HELLO, t.K_STATS
-        self.hl, self.unpack = t.REC_HEADER.size, t.REC_HEADER.unpack_from
         rec.declare_json(FAULTS_TOPIC, FAULTS_SCHEMA)   # as quadftc run does before a flight
         self.dir = Path(directory)
         n = len(SOURCES)
@@ -155,7 +177,6 @@ class Deriver:
         """Take the new whole records of every source; ``closed``: names of sources that will
         write no more (all of them if None); ``bounds``: {name: wall_ns} lower bounds of
         sources' future records."""
-        hl, unpack = self.hl, self.unpack
         for i, src in enumerate(SOURCES):
             if self.closed[i]:
                 continue
@@ -169,15 +190,8 @@ class Deriver:
                 if new:
                     buf = self.tails[i]
                     buf += new
-                    off, n = 0, len(buf)
                     out = self.pending[i]
-                    while n - off >= hl:
-                        kind, link, d, sim_ns, wall_ns, ln = unpack(buf, off)
-                        if n - off - hl < ln:
-                            break
-                        out.append((kind, link, d, sim_ns, wall_ns, bytes(buf[off + hl:off + hl + ln])))
-                        off += hl + ln
-                    del buf[:off]
+                    del buf[:split_records(buf, out.append)]
                     if out:
                         self.bound[i] = out[-1][4]
             if bounds and src in bounds:
