@@ -169,8 +169,16 @@ class SinkTap(Tap):
     """The driver's tap: frames go straight to the recording (same process)."""
 
     def __init__(self, sink: RecorderSink, frames: bool = True):
-        super().__init__(None, frames=frames)
-        self.sink = sink
+        # not Tap.__init__: no record block (and so no compiled core, nor numba, in the driver)
+        self.sink, self.frames, self.sock = sink, frames, None
+        self.counts: dict[tuple[int, int], int] = {}
+
+    def count(self, link: int, direction: int) -> None:
+        key = (link, direction)
+        self.counts[key] = self.counts.get(key, 0) + 1
+
+    def counts_by_name(self) -> dict[str, int]:
+        return {f"{LINKS[lk]}/{DIRS[d]}": n for (lk, d), n in sorted(self.counts.items())}
 
     def frame(self, link, direction, sim_ns, data) -> None:
         self.count(link, direction)

@@ -55,6 +55,7 @@ K_ROWJSON = 7   # a K_ROW already formatted as JSON (logrow.JsonRow) by the cont
 # the run driver for driver).
 LINKS = ("sim", "sim_ctl", "gcs", "cmd", "driver")
 LINK_ID = {n: i for i, n in enumerate(LINKS)}
+_SIM_LINKS = max(LINK_ID["sim"], LINK_ID["sim_ctl"])   # ids 0, 1: the simulator link's ends
 TX, RX = 0, 1
 DIRS = ("tx", "rx")
 
@@ -260,7 +261,6 @@ class Endpoint:
 
     def __init__(self, url: str, link: str, tap: Tap, src_system: int = 1, src_component: int = 1,
                  telemetry: bool = True, connect_timeout_s: float = 10.0):
-        _load()
         self.kind, self.host, self.port = parse_url(url)
         self.link = LINK_ID[link]
         self.name = link
@@ -364,6 +364,7 @@ class Endpoint:
     def send_fields(self, msgid: int, args, sim_ns: int) -> bytes | None:
         """``send(cls(*args))`` for the sim link's per-step messages, the same bytes without
         building the message object (``fastmav``); pymavlink when it would sign."""
+        _load()
         mav = self.mav
         codec = SIM_CODECS[msgid]
         if not FAST or mav.signing.sign_outgoing:
@@ -490,7 +491,12 @@ class Endpoint:
         ``out`` (returned)."""
         mav = self.mav
         self.tap.frame(self.link, RX, sim_ns, data)
-        m = decode_sim(data) if FAST and mav.signing.secret_key is None else None
+        m = None
+        if self.link <= _SIM_LINKS:   # only the sim link carries them: the others (the run
+            # driver's, the ground stations') need no compiled code (nor numba) to read theirs
+            _load()
+            if FAST and mav.signing.secret_key is None:
+                m = decode_sim(data)
         if m is not None:
             msgs = [m]
         else:
