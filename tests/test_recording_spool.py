@@ -4,7 +4,7 @@
   spool derived after the flight gives every channel of the in-flight file, message for message;
 * a flight recorded the default way (spooled) holds the same deterministic channels as one
   decoded in flight, and no spool is left behind;
-* the spool derived while the flight flies (the default: a trailing thread at nice 19) gives
+* the spool derived while the flight flies (``Flight.trail``: a SCHED_IDLE thread) gives
   what it gives derived after the flight, message for message; the trailing merge fed the
   files piece by piece in any order gives the one-shot merge;
 * a ``quadftc run`` killed with SIGKILL while flying loses at most the last second, and
@@ -43,11 +43,11 @@ def channels(path) -> dict:
     return dict(out), schemas
 
 
-def fly(d, sc_path, inline: bool, keep_spool: bool, name: str):
+def fly(d, sc_path, inline: bool, keep_spool: bool, name: str, trail: bool = False):
     sc = load_scenario(sc_path)
     f = Flight(sc_path, sc, LAW, "tuned", d / name, gcs="udpout:127.0.0.1:9", quiet=True,
                progress=False)
-    f.inline, f.keep_spool = inline, keep_spool
+    f.inline, f.keep_spool, f.trail = inline, keep_spool, trail
     return f.fly(), sc
 
 
@@ -77,7 +77,7 @@ def _derived(spool, out, sc):
 
 def test_derived_while_flying_equals_derived_after(tmp_path):
     path = write_scenario(tmp_path, duration=1.0)
-    mcap, sc = fly(tmp_path, path, inline=False, keep_spool=True, name="trail")
+    mcap, sc = fly(tmp_path, path, inline=False, keep_spool=True, name="trail", trail=True)
     after = _derived(spool_dir(mcap), tmp_path / "after.mcap", sc)
     a, sa = channels(mcap)
     b, sb = channels(after)

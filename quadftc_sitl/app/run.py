@@ -73,7 +73,7 @@ class RecorderSink:
     ``inline``: decoded into the FlightRecorder as they arrive (``--live`` serves what it
     decodes; a test records both ways at once to compare them)."""
 
-    def __init__(self, rec, spool=None, inline: bool = True, trail: bool = True):
+    def __init__(self, rec, spool=None, inline: bool = True, trail: bool = False):
         self.rec = rec
         self.lock = threading.Lock()
         self.sim_ns = 0
@@ -109,9 +109,9 @@ class RecorderSink:
 
     def start(self) -> None:
         """Start deriving the spool while the flight flies (``trail``): a thread at the lowest
-        CPU priority (nice 19), so it takes the core the lockstep pair leaves idle (the two
-        processes answer each other: one of them waits at any time) and never one they want;
-        what it has not done when the flight ends, :meth:`derive` does."""
+        CPU priority (SCHED_IDLE), so it takes a core the lockstep pair leaves idle and is
+        preempted by either of them at once; what it has not done when the flight ends,
+        :meth:`derive` does. (It still shares the driver's GIL with the collectors.)"""
         if not self.trail or self.spool_dir is None:
             return
         from ..recording.spool import Deriver
@@ -121,10 +121,14 @@ class RecorderSink:
         self._trailer.start()
 
     def _trail(self) -> None:
-        try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 19)   # this thread only
+        tid = threading.get_native_id()
+        try:   # this thread only; SCHED_IDLE: any waking process preempts it at once
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
         except (OSError, AttributeError):
-            pass
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, 19)
+            except (OSError, AttributeError):
+                pass
         d = self.deriver
         try:
             while not self._finishing.wait(TRAIL_INTERVAL_S):
@@ -281,7 +285,11 @@ class Flight:
     # --live, which serves what it decodes); keep_spool: also keep the raw spool (tests)
     inline = False
     keep_spool = False
-    trail = True   # derive the spool while flying, at nice 19 (False: all of it after the flight)
+    # derive the spool while flying (a SCHED_IDLE thread) instead of all of it after the
+    # flight. Off: on 2 cores the derive is the bound either way (~60 µs of one core a step
+    # against the compiled loop's ~55 µs), and deriving beside the loop slowed the recorded loop
+    # from 18k to 11k steps/s for the same whole-run time (docs/benchmark.md, session 3)
+    trail = False
     spin_by_process = None   # lockstep busy-poll per process, µs (default: spin_us for both)
     controller_args: tuple = ()   # more flags for the controller (tools/fdi_mavlink.py: --px4's
     # --alt-source)

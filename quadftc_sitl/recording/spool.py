@@ -9,14 +9,11 @@ not yet sent (their tap flushes every 20 ms).  That costs the driver a header wa
 (~0.3 µs) instead of a decode, a JSON encoding and an MCAP write per frame (~50 µs per step in
 all), so the recorder no longer competes with the two lockstep processes for the two cores.
 
-While the flight flies, a thread of the driver at the lowest CPU priority (nice 19,
-``app/run.py`` ``RecorderSink.start``) follows the spool with a :class:`Deriver`: it applies
-each record as soon as its place in the merge is settled, through the same
+After the flight (or, with ``Flight.trail``, already while it flies, by a SCHED_IDLE thread
+of the driver that follows the spool: off by default, see ``app/run.py``), a
+:class:`Deriver` applies the records in their merged order through the same
 :class:`~.recorder.FlightRecorder` calls the live path makes (raw frame, its decoded JSON
-message, the Foxglove channels, the per-step rows). The lockstep pair answer each other, so
-one of them waits at any time and a core is idle unless they spin through their waits; that
-core is what the thread gets, and the kernel gives it nothing a process at normal priority
-wants. After the flight (and on Ctrl-C/SIGTERM) the rest is derived the same way, and the
+message, the Foxglove channels, the per-step rows). On Ctrl-C/SIGTERM too; the
 finished file is what it was when everything was decoded in flight (every record in the same
 merged order either way: ``tests/test_recording_spool.py``); then the spool is removed.  After
 a crash, ``quadftc log recover FLIGHT.mcap`` finds the spool next to the file and derives it
