@@ -195,8 +195,12 @@ def test_ctrl_c_stops_cleanly_and_resume_completes(camp):
     group gets SIGINT, then the lock is given back and the campaign stores what was running
     and stops."""
     db = camp["dir"] / "ctrlc.db"
+    # SIGINT at its default in the campaign, as a terminal's foreground job has it: a suite
+    # started as a background job (``cmd &`` without job control) passes SIG_IGN down, and
+    # Python then never turns a SIGINT into KeyboardInterrupt
     p = _campaign_proc([str(camp["long_path"]), "--workers", "2", "--chunk", "1", "--db",
-                        str(db)], start_new_session=True)
+                        str(db)], start_new_session=True,
+                       preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lock = None
     try:
         wait_for(lambda: count(db) >= 3, 300, "the first chunks")
