@@ -25,7 +25,7 @@ import numpy as np
 
 from ..core.faults_jit import set_loss
 from ..core.jit import njit
-from ..core.plant import encode_plant_into, time_usec_of, vehicle_apply
+from ..core.plant import encode_plant_into, plant_step, time_usec_of
 from ..core.reference_jit import reference_into
 from ..core.wire import (F_PITCHSPEED, F_QW, F_QX, F_QY, F_QZ, F_ROLLSPEED, F_YAWSPEED, H_TIME_HI,
                          H_TIME_LO, I_ALT, I_VZ, N_CONTROLS, N_OBS, O_PHI, O_T,
@@ -53,14 +53,19 @@ class FlightArrays(NamedTuple):
 
 
 @njit(inline="always")   # into its callers: the law's step is then a direct call
-def controller_core(law_step, law, ctl, obs, ref, tau, wrench, u, err, u_speed, controls):
+def controller_core(law_step, g, model, dt_law, lim, st, cc, ref_off, ref_sines, lead, obs, ref,
+                    tau, wrench, u, err, u_speed, controls):
     """The controller's step on a decoded observation ``obs``, as the in-process loop and the
     controller process (:func:`controller_frame`) both run it: Euler-angle rates from body
     rates (the rigid-body plant), ``reference_into``, the law's ``step``, the lag compensator,
     ``flight_output`` and ``encode_controls_into`` (HIL_ACTUATOR_CONTROLS.controls into
-    ``controls``). Returns U_T."""
-    g, model, dt_law, lim, st = law
-    cc, ref_off, ref_sines, lead = ctl
+    ``controls``). Returns U_T.
+
+    :func:`closed_loop` spells the same calls out in its loop instead of calling this (and
+    :func:`~..core.plant.vehicle_apply`): through numba's ``inline="always"`` or as a call,
+    each cost the in-process flights 7-15 % (measured, 100 s of scenario2: 175 ms against
+    147 ms). The two stay one sequence to the bit: a flight over MAVLink (this function, in the
+    controller process) equals ``simulate`` (``tests/test_link_lockstep.py``)."""
     if cc.body_rates:
         euler_rates_into(obs)
     reference_into(ref_off, ref_sines, obs[0], ref)
@@ -80,6 +85,7 @@ def closed_loop(law_step, law_internals, law, ctl, plant, events, k0, k1, out):
     may be flown in pieces, for progress reports). Returns the next step (less than ``k1`` only if
     the controller refused a state, which a finite plant state cannot cause)."""
     g, model, dt_law, lim, st = law
+    cc, ref_off, ref_sines, lead = ctl
     pc, pa = plant
     ev_t, ev_motor, ev_loss = events
     f = np.empty(7)
@@ -110,13 +116,22 @@ def closed_loop(law_step, law_internals, law, ctl, plant, events, k0, k1, out):
                                  iw[I_VZ], obs):
             out.counters[C_REFUSED_STATES] += 1
             return k
-        ut = controller_core(law_step, law, ctl, obs, ref, tau, wrench, u, err, u_speed,
-                             controls)
+        if cc.body_rates:
+            euler_rates_into(obs)
+        reference_into(ref_off, ref_sines, obs[0], ref)
+        law_step(g, model, dt_law, lim, st, obs, ref, tau)
+        lag_compensate_into(cc.lead, tau, lead)
+        ut = flight_output(cc, obs, ref, tau, wrench, u, err)
+        encode_controls_into(u, cc.u_min, cc.u_max, cc.speed, u_speed, controls)
         # vehicle: HIL_ACTUATOR_CONTROLS, one step of the plant
         for i in range(4):
             out.losses[k, i] = pa.loss[i]
-        if not vehicle_apply(pc, pa, k, controls, u_wire):
+        if decode_controls_into(controls, 4, pc.u_min, pc.u_max, pc.speed, u_wire):
+            for i in range(4):
+                pa.last_u[i] = u_wire[i]
+        else:
             out.counters[C_REFUSED_COMMANDS] += 1
+        plant_step(pc, pa, k)
         # the row of step k
         out.t[k] = t
         for i in range(3):
@@ -186,8 +201,10 @@ def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block
     if not decode_state_into(tu, f[F_QW], f[F_QX], f[F_QY], f[F_QZ], f[F_ROLLSPEED],
                              f[F_PITCHSPEED], f[F_YAWSPEED], s.i[I_ALT], s.i[I_VZ], s.obs):
         return C_OTHER
-    ut = controller_core(law_step, law, ctl, s.obs, s.ref, s.tau, s.wrench, s.u, s.err,
-                         s.u_speed, s.controls)
+    g, model, dt_law, lim, st = law
+    cc, ref_off, ref_sines, lead = ctl
+    ut = controller_core(law_step, g, model, dt_law, lim, st, cc, ref_off, ref_sines, lead,
+                         s.obs, s.ref, s.tau, s.wrench, s.u, s.err, s.u_speed, s.controls)
     seq, sysid, compid, mode, flags = ids
     m = pack_controls_frame(tx, s.pay, seq, sysid, compid, tu, s.controls, mode, flags)
     ns = tu * 1000
@@ -197,7 +214,6 @@ def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block
     frame_into(block, tap, keep_frames, 1, 0, ns, wall_ns, tx, m)
     io[F_TX_END] = tap[0]
     # the row
-    cc = ctl[0]
     row = s.row
     row[0] = s.obs[O_T]
     for k in range(3):

@@ -147,7 +147,8 @@ def encode_plant_into(c, a, f, i):
 def vehicle_apply(c, a, step_index, controls, u):
     """HIL_ACTUATOR_CONTROLS.controls -> the command in force (``decode_controls_into``; a
     refused one, False, leaves the last good one held) and one :func:`plant_step`. What the
-    in-process flight loop and the vehicle process do with each answer (``u``: scratch)."""
+    vehicle process does with each answer (``u``: scratch); the in-process flight loop spells
+    the same calls out (``controllers/closedloop.controller_core`` says why)."""
     ok = decode_controls_into(controls, 4, c.u_min, c.u_max, c.speed, u)
     if ok:
         for k in range(4):
