@@ -35,8 +35,7 @@ from pathlib import Path
 
 from ..link.driver import DriverError, GroundScript, RESULT_NAMES
 from ..link.options import LinkOptions, OptionError, add_run_link_args, child_args
-from ..link.transport import (DIRS, K_FRAME, K_HELLO, K_STATS, LINKS, REC_HEADER, Tap,
-                              bind_for_child)
+from ..link.transport import (DIRS, K_FRAME, K_HELLO, K_STATS, LINKS, REC_HEADER, bind_for_child)
 
 # What goes into the MCAP (every frame is counted either way; the counts are in the
 # quadftc.link.stats metadata, so a test can still see that every frame sent arrived):
@@ -169,12 +168,13 @@ class RecorderSink:
             shutil.rmtree(self.spool_dir, ignore_errors=True)
 
 
-class SinkTap(Tap):
-    """The driver's tap: frames go straight to the recording (same process)."""
+class SinkTap:
+    """The driver's tap, what its Endpoint calls of a ``Tap``: frames go straight to the
+    recording (same process), counted here (no record block: so no compiled core, nor numba,
+    in the driver)."""
 
     def __init__(self, sink: RecorderSink, frames: bool = True):
-        # not Tap.__init__: no record block (and so no compiled core, nor numba, in the driver)
-        self.sink, self.frames, self.sock = sink, frames, None
+        self.sink, self.frames = sink, frames
         self.counts: dict[tuple[int, int], int] = {}
 
     def count(self, link: int, direction: int) -> None:

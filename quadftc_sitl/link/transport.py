@@ -55,7 +55,7 @@ K_ROWJSON = 7   # a K_ROW already formatted as JSON (logrow.JsonRow) by the cont
 # the run driver for driver).
 LINKS = ("sim", "sim_ctl", "gcs", "cmd", "driver")
 LINK_ID = {n: i for i, n in enumerate(LINKS)}
-_SIM_LINKS = max(LINK_ID["sim"], LINK_ID["sim_ctl"])   # ids 0, 1: the simulator link's ends
+_SIM_LINKS = frozenset((LINK_ID["sim"], LINK_ID["sim_ctl"]))   # the simulator link's ends
 TX, RX = 0, 1
 DIRS = ("tx", "rx")
 
@@ -492,7 +492,7 @@ class Endpoint:
         mav = self.mav
         self.tap.frame(self.link, RX, sim_ns, data)
         m = None
-        if self.link <= _SIM_LINKS:   # only the sim link carries them: the others (the run
+        if self.link in _SIM_LINKS:   # only the sim link carries them: the others (the run
             # driver's, the ground stations') need no compiled code (nor numba) to read theirs
             _load()
             if FAST and mav.signing.secret_key is None:
