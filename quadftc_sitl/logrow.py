@@ -10,12 +10,15 @@ value where the controller builds the row (``link/controller_node.py``, in this 
 flight with the motor FDI (``--fdi watch|supervise``) has the :data:`FDI_FIELDS` after them,
 each entry with the function that reads its value (:func:`fdi_values`): adding one is one entry.
 
-Imports neither numpy nor numba: reading a flight log (``quadftc report``) needs no compiler.
+Imports neither numpy nor numba (orjson only, a small compiled JSON writer): reading a flight
+log (``quadftc report``) needs no compiler.
 """
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+
+from orjson import dumps as _dumps
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:   # annotations only: reading a flight log imports no numpy from here
@@ -106,28 +109,41 @@ class JsonRow:
     """JSON of a row of floats with a fixed layout, e.g. the controller's per-step internals.
 
     ``layout``: [(key, n)], n = None for a scalar, else a list of n values; ``values``: the
-    flat tuple of floats.  :meth:`encode` fills a ``%``-template made once
-    (``{"t_s":%r,"attitude":[%r,%r,%r],...}``): ``json`` writes a float as ``float.__repr__``,
-    so the bytes are those of ``FlightRecorder.json(topic, as_dict(values))``, without building
-    the dict or walking it (the floats' repr is most of what is left).  JSON has no NaN/inf: a row
-    holding one gives None (the caller takes the slow
-    path, which writes null as ``json()`` does).
+    flat tuple of floats.  :meth:`encode` gives the bytes of ``FlightRecorder.json(topic,
+    as_dict(values))`` (``json`` with ``float.__repr__`` for every float) without building the
+    dict or walking it: orjson writes the floats (Ryu's shortest round trip: the digits
+    ``float.__repr__`` writes, ~10x faster than it, which was most of a row's cost after a
+    flight), they go into a ``%``-template made once (``{"t_s":%s,"attitude":[%s,%s,%s],...}``),
+    and the few written in another notation than Python's (an exponent: ``1e-7`` for
+    ``1e-07``; 1e-5 <= |x| < 1e-4 written positionally) are written by ``float.__repr__``.
+    ``tests/test_recording_jsonrow.py`` checks the bytes against ``json`` over every exponent.
+    JSON has no NaN/inf: a row holding one gives None (the caller takes the slow path, which
+    writes null as ``json()`` does).
     """
 
     def __init__(self, layout: list[tuple[str, int | None]]) -> None:
         self.layout = [(str(k), None if n is None else int(n)) for k, n in layout]
         parts = []
         for key, n in self.layout:
-            item = "%r" if n is None else "[" + ",".join(["%r"] * n) + "]"
+            item = "%s" if n is None else "[" + ",".join(["%s"] * n) + "]"
             parts.append(json.dumps(key) + ":" + item)
-        self.template = "{" + ",".join(parts) + "}"
+        self.template = ("{" + ",".join(parts) + "}").encode()
         self.size = sum(1 if n is None else n for _, n in self.layout)
 
     def encode(self, values: tuple) -> bytes | None:
         s = sum(values)
         if s - s:   # NaN: a NaN or an inf among the values (or an overflow: slow path, same result)
             return None
-        return (self.template % values).encode()
+        try:
+            raw = _dumps(values)   # "[v0,v1,...]" (a tuple of floats: a JSON array)
+        except TypeError:          # not plain floats (numpy's): the caller's json() path
+            return None
+        if b"e-" in raw or b"0.0000" in raw:
+            # 0 < |x| < 1e-4: float.__repr__ writes an exponent, padded (1e-07, 1.5e-05), orjson
+            # none (0.000015) or unpadded (1e-7): those as float.__repr__ writes them
+            raw = _dumps([repr(x) if -1e-4 < x < 1e-4 and x else x for x in values]).replace(
+                b'"', b"")
+        return self.template % tuple(raw[1:-1].split(b","))
 
     def as_dict(self, values: tuple) -> dict:
         out, i = {}, 0

@@ -28,6 +28,33 @@ def test_template_bytes_equal_json_dumps():
         assert row.encode(v) == _DUMPS(d).encode()
 
 
+def test_every_exponent_and_notation_boundary_as_json_writes_it():
+    """orjson writes the floats; where its notation is not Python's (exponents, 1e-5 <= |x| <
+    1e-4) the row must still be json's bytes: random bit patterns (every exponent), the
+    decades and their neighbours on both sides of every notation switch."""
+    import struct
+    row = JsonRow([("a", None), ("b", 3)])
+    rng = random.Random(7)
+    xs = []
+    for _ in range(20000):
+        x = struct.unpack("<d", rng.getrandbits(64).to_bytes(8, "little"))[0]
+        if math.isfinite(x):
+            xs.append(x)
+    for e in range(-324, 309):
+        for m in ("1", "9.999999999999999", "1.0000000000000002", "5", "1.2345678901234567"):
+            x = float(f"{m}e{e}")
+            if math.isfinite(x):
+                xs += [x, -x, math.nextafter(x, 0.0), math.nextafter(x, math.inf)]
+    xs += [0.0, -0.0, 5e-324, 1e16, 9999999999999998.0, 1e-4, 1e-5, 0.00009999999999999999]
+    for i in range(0, len(xs) - 3, 4):
+        v = tuple(xs[i:i + 4])
+        got = row.encode(v)
+        if got is None:   # the sum overflowed: the json() path, which writes these bytes
+            assert not math.isfinite(sum(v)), v
+        else:
+            assert got == _DUMPS(row.as_dict(v)).encode(), v
+
+
 def test_nonfinite_rows_take_the_json_path(tmp_path):
     row = JsonRow(LAYOUT)
     good = tuple(float(i) for i in range(10))

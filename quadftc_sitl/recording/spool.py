@@ -22,6 +22,7 @@ all into a new file
 """
 from __future__ import annotations
 
+import heapq
 import json
 import os
 import shutil
@@ -202,9 +203,12 @@ class Deriver:
 
     def emit(self) -> int:
         """Apply every settled record; returns how many went into the recording."""
+        if all(self.closed):
+            return self._emit_all()
         pending, closed, bound = self.pending, self.closed, self.bound
         n0 = self.records
         nsrc = len(SOURCES)
+        take = self._take
         while True:
             best = None
             for i in range(nsrc):
@@ -218,15 +222,29 @@ class Deriver:
                 if not pending[j] and not closed[j] and (bound[j] is None or (bound[j], j) < best):
                     return self.records - n0
             i = best[1]
-            r = pending[i].popleft()
-            kind = r[0]
-            if kind == self.K_HELLO:
-                self.hello[SOURCES[i]] = json.loads(r[5])
-            elif kind == self.K_STATS:
-                self.stats[SOURCES[i]] = json.loads(r[5])
-            elif self.appliers[i].apply(*r):
-                self.records += 1
+            take(i, pending[i].popleft())
         return self.records - n0
+
+    def _emit_all(self) -> int:
+        """:meth:`emit` once every source is closed: the same order (by wall time, then source,
+        then place) by ``heapq.merge`` (~1 µs a record against the scan's ~3)."""
+        n0 = self.records
+        take = self._take
+        streams = [[(r[4], i, k, r) for k, r in enumerate(q)] for i, q in enumerate(self.pending)]
+        for q in self.pending:
+            q.clear()
+        for _, i, _, r in heapq.merge(*streams):
+            take(i, r)
+        return self.records - n0
+
+    def _take(self, i: int, r: tuple) -> None:
+        kind = r[0]
+        if kind == self.K_HELLO:
+            self.hello[SOURCES[i]] = json.loads(r[5])
+        elif kind == self.K_STATS:
+            self.stats[SOURCES[i]] = json.loads(r[5])
+        elif self.appliers[i].apply(*r):
+            self.records += 1
 
     def summary(self) -> dict:
         return {"records": self.records, "hello": self.hello, "stats": self.stats}
