@@ -13,8 +13,9 @@ from mcap.reader import make_reader
 from quadftc_sitl.recording.logtools import check
 from quadftc_sitl.app.run import flight_counts
 
-SCENARIO = """
-name = "robust"
+# the tests' flight: the paper's reference signals, a model mismatch and a disturbance
+SCENARIO_HEAD = """
+name = "{name}"
 duration_s = {duration}
 dt_s = 0.001
 vehicle = "{vehicle}"
@@ -27,18 +28,23 @@ yaw   = {{ amplitude_rad = 0.3,  frequency_hz = 0.04, phase_rad = 0.0 }}
 inertia_mismatch = 0.10
 [disturbance]
 offset_rad_s2 = [0.1, 0.1, 0.1]
-[[fault]]
-t_s = {fault_t}
-motor = 4
-loss = 0.2
 """
 
 
-def write_scenario(d, duration=1.0, fault_t=0.5, name="robust.toml"):
+def scenario_text(name="robust", duration=1.0, faults=((0.5, 4, 0.2),)) -> str:
+    """The tests' scenario TOML; ``faults``: (t_s, motor, loss[, end_s]) each."""
     from quadftc_sitl.vehicle_file import DEFAULT_VEHICLE
+    out = SCENARIO_HEAD.format(name=name, duration=duration, vehicle=DEFAULT_VEHICLE.as_posix())
+    for t_s, motor, loss, *end in faults:
+        out += f"[[fault]]\nt_s = {t_s}\nmotor = {motor}\nloss = {loss}\n"
+        if end:
+            out += f"end_s = {end[0]}\n"
+    return out
+
+
+def write_scenario(d, duration=1.0, fault_t=0.5, name="robust.toml"):
     path = d / name
-    path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix(), duration=duration,
-                                    fault_t=fault_t))
+    path.write_text(scenario_text("robust", duration, ((fault_t, 4, 0.2),)))
     return path
 
 

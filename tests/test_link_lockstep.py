@@ -6,42 +6,19 @@ import numpy as np
 import pytest
 
 from quadftc_sitl.sim import simulate
-from _sitl import channel_counts, metadata, read_topics
+from _sitl import channel_counts, metadata, read_topics, scenario_text
 from quadftc_sitl.app.run import flight_counts, run_flights
 from quadftc_sitl.scenario import load_scenario
 
-SCENARIO = """
-name = "linktest"
-duration_s = 1.0
-dt_s = 0.001
-vehicle = "{vehicle}"
-[reference]
-altitude_m = 10.0
-roll  = {{ amplitude_rad = 0.2,  frequency_hz = 0.1,  phase_rad = 0.0 }}
-pitch = {{ amplitude_rad = 0.15, frequency_hz = 0.07, phase_rad = 1.0472 }}
-yaw   = {{ amplitude_rad = 0.3,  frequency_hz = 0.04, phase_rad = 0.0 }}
-[uncertainty]
-inertia_mismatch = 0.10
-[disturbance]
-offset_rad_s2 = [0.1, 0.1, 0.1]
-[[fault]]
-t_s = 0.5
-motor = 4
-loss = 0.2
-end_s = 0.8004          # mid-step: takes effect on the first step starting at or after it
-[[fault]]
-t_s = 0.5
-motor = 2
-loss = 0.1
-"""
+# motor 4's fault ends mid-step: it takes effect on the first step starting at or after it
+FAULTS = ((0.5, 4, 0.2, 0.8004), (0.5, 2, 0.1))
 
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory):
-    from quadftc_sitl.vehicle_file import DEFAULT_VEHICLE
     d = tmp_path_factory.mktemp("lockstep")
     path = d / "linktest.toml"
-    path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix()))
+    path.write_text(scenario_text("linktest", 1.0, FAULTS))
     out = {}
     for run, record in (("a", "vehicle"), ("b", "full")):   # b: both ends of the sim link
         r = run_flights(str(path), ["nn_anftsmc"], out=str(d / run), gcs="none", quiet=True,

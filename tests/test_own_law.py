@@ -27,11 +27,11 @@ def examples_on_path(monkeypatch):
 
 @pytest.mark.slow
 def test_own_law_in_process_and_over_udp(examples_on_path, tmp_path):
-    from test_link_lockstep import SCENARIO
-    from quadftc_sitl.vehicle_file import DEFAULT_VEHICLE
+    from _sitl import scenario_text
+    from test_link_lockstep import FAULTS
     from quadftc_sitl.app.run import run_flights
     path = tmp_path / "own.toml"
-    path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix()))
+    path.write_text(scenario_text("linktest", 1.0, FAULTS))
     sc = load_scenario(path)
     log = simulate(sc, SPEC)
     assert log.law == "ct_pid" and log.attitude.shape == (1000, 3)
