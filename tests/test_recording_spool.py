@@ -216,3 +216,54 @@ def test_sigkill_loses_at_most_a_second_and_recover_decodes(tmp_path):
     with open(tmp_path / "fixed.mcap", "rb") as f:
         names = {m.name for m in make_reader(f).iter_metadata()}
     assert {"quadftc.run", "quadftc.recovery"} <= names
+
+
+def _derive_to(spool, out, sc, **kw):
+    rec = FlightRecorder(out, motors=motors_of(sc.vehicle))
+    try:
+        res = derive(spool, rec, **kw)
+    finally:
+        rec.close()
+    return res
+
+
+def test_derive_with_the_precoder_equals_derive_alone(both, tmp_path):
+    """The precoder (a second process making the records' JSON) changes nothing in the file:
+    run as derive() starts it, from a finished stream (every entry used), from a stream cut
+    short (the precoder died) and from one whose entries name other records (a bug): every
+    channel, message for message, as derived alone."""
+    import io
+
+    from quadftc_sitl.recording.spool import PRE, precode
+    inflight, _, _ = both
+    src = spool_dir(inflight)
+    sc = load_scenario(inflight.parents[1] / "robust.toml")
+    alone = _derive_to(src, tmp_path / "alone.mcap", sc, parallel=False)
+    assert alone["precoded"] == 0 and alone["records"] > 2000
+    stream = io.BytesIO()
+    n = precode(src, stream)
+    assert n > alone["records"]   # every record, hello and stats too
+    whole = stream.getvalue()
+    (tmp_path / "whole.bin").write_bytes(whole)
+    (tmp_path / "cut.bin").write_bytes(whole[:len(whole) // 3])
+    bad = bytearray(whole)   # the entry at the middle says another wall time
+    off = 0
+    while off < len(whole) // 2:
+        off += PRE.size + max(PRE.unpack_from(bad, off)[3], 0)
+    src_i, msgid, wall, jl = PRE.unpack_from(bad, off)
+    PRE.pack_into(bad, off, src_i, msgid, wall + 1, jl)
+    (tmp_path / "bad.bin").write_bytes(bytes(bad))
+    a, _ = channels(tmp_path / "alone.mcap")
+    runs = {"started": None, "whole": "whole.bin", "cut": "cut.bin", "bad": "bad.bin"}
+    for name, f in runs.items():
+        argv = None if f is None else ["cat", str(tmp_path / f)]
+        res = _derive_to(src, tmp_path / f"{name}.mcap", sc, parallel=True, argv=argv)
+        assert res["records"] == alone["records"], name
+        b, _ = channels(tmp_path / f"{name}.mcap")
+        assert set(a) == set(b), name
+        for topic in a:
+            assert a[topic] == b[topic], (name, topic)
+        if name == "whole":
+            assert res["precoded"] > 0
+        if name in ("cut", "bad"):
+            assert res["precoded"] < alone["records"] // 2 + 10, (name, res["precoded"])

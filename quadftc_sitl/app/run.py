@@ -84,6 +84,7 @@ class RecorderSink:
         self.inline = inline or spool is None
         self.spools: dict = {}
         self.derive_s = 0.0
+        self.precoded = 0   # records whose JSON the derive's second process made
         self.closed: set[str] = set()   # sources that will write no more (collector at EOF)
         self.deriver = None
         self.trail = trail and not self.inline   # derive while flying, at the lowest priority
@@ -160,8 +161,8 @@ class RecorderSink:
                     self.deriver.read()   # every source finished: the rest, in the same order
                 self.deriver.emit()
             else:
-                with self.lock:
-                    derive(self.spool_dir, self.rec)
+                with self.lock:   # over two processes when it pays (recording/spool.py)
+                    self.precoded = derive(self.spool_dir, self.rec)["precoded"]
             self.derive_s = time.perf_counter() - t0
         if not getattr(self, "keep_spool", False):
             import shutil
@@ -553,6 +554,7 @@ class Flight:
                   "run": self.result,
                   "collector_cpu_s": {c.process: round(c.cpu_s, 4) for c in self.collectors},
                   "derive_s": round(self.sink.derive_s, 4),   # after the flight
+                  "derive_precoded": self.sink.precoded,      # ... JSON by its 2nd process
                   "derive_trailed": self.sink.trailed,        # records derived while flying
                   "derive_trail_cpu_s": round(self.sink.trail_cpu_s, 4),   # ... and its CPU
                   "timing": self.timing,

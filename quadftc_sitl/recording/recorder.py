@@ -316,6 +316,7 @@ class FlightRecorder:
         data: bytes,
         log_time_ns: int,
         wall_time_ns: int | None = None,
+        decoded=None,
     ) -> None:
         """Record one raw frame (and its decoded message(s)).  Never raises.
 
@@ -341,7 +342,8 @@ class FlightRecorder:
             return
         rtopic = ln.topic
         try:
-            r = self._fast(raw) if self._fast is not None else None
+            r = decoded if decoded is not None else (
+                self._fast(raw) if self._fast is not None else None)
             if r is not None:
                 jsons.append((r[0].cls, r[2]))
             else:
@@ -517,16 +519,19 @@ class FlightRecorder:
 
 
     # Public entry points: the lock makes the recorder shareable between threads.
-    def frame(self, link: str, direction: str, data: bytes, log_time_ns: int, wall_time_ns: int | None = None) -> None:
+    def frame(self, link: str, direction: str, data: bytes, log_time_ns: int,
+              wall_time_ns: int | None = None, decoded=None) -> None:
         """Record one raw frame (and its decoded message(s)).  Never raises.  See
-        the module docstring for topics, times and SETUP_SIGNING blanking."""
+        the module docstring for topics, times and SETUP_SIGNING blanking.  ``decoded``: what
+        the fast decoder gives for ``data``, made elsewhere (``recording.spool``'s precoder),
+        or None."""
         with self._lock:
             # Short path (see .fastdecode): a known link, one whole unsigned frame of a
             # message type already seen on it, finite floats.  Anything else, and any
             # error, goes to _frame_unlocked, which handles every case.
             ln = self._links.get((link, direction))
             if ln is not None and self._ok and type(data) is bytes and self._fast is not None:
-                r = self._fast(data)
+                r = decoded if decoded is not None else self._fast(data)
                 if r is not None:
                     ch = ln.msg.get(r[0].msgid)
                     if ch is not None:
@@ -560,7 +565,7 @@ class FlightRecorder:
                             except OSError as exc:
                                 self._failed(exc)
                         return
-            self._frame_unlocked(link, direction, data, log_time_ns, wall_time_ns)
+            self._frame_unlocked(link, direction, data, log_time_ns, wall_time_ns, decoded)
 
     def json(self, topic: str, obj: dict, log_time_ns: int, wall_time_ns: int | None = None, schema: dict | None = None) -> None:
         """Record a JSON object on ``topic``.  ``schema`` (a JSON Schema dict)
@@ -595,10 +600,12 @@ class FlightRecorder:
                 self._failed(exc)
 
     def json_row(self, topic: str, template: "JsonRow", values: tuple, log_time_ns: int,
-                 wall_time_ns: int | None = None) -> None:
+                 wall_time_ns: int | None = None, payload: bytes | None = None) -> None:
         """``json(topic, template.as_dict(values), ...)``, the same bytes, formatted with the
-        template (no dict, no encoder walk); rows with a NaN/inf take the ``json`` path."""
-        payload = template.encode(values)
+        template (no dict, no encoder walk); rows with a NaN/inf take the ``json`` path.
+        ``payload``: ``template.encode(values)`` made elsewhere, or None."""
+        if payload is None:
+            payload = template.encode(values)
         with self._lock:
             if payload is None:
                 self._json_unlocked(topic, template.as_dict(values), log_time_ns, wall_time_ns)

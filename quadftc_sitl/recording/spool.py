@@ -113,15 +113,17 @@ class RecordApplier:
         self.links, self.dirs = t.LINKS, t.DIRS
         self.K = (t.K_FRAME, t.K_ROWJSON, t.K_ROW, t.K_JSON, t.K_ROWSCHEMA)
 
-    def apply(self, kind, link, d, sim_ns, wall_ns, payload) -> bool:
-        """True if the record went into the MCAP (False: hello, stats, unknown kind)."""
+    def apply(self, kind, link, d, sim_ns, wall_ns, payload, pre=None) -> bool:
+        """True if the record went into the MCAP (False: hello, stats, unknown kind).
+        ``pre``: the record's JSON as the precoder made it (see :func:`derive`), or None."""
         K_FRAME, K_ROWJSON, K_ROW, K_JSON, K_ROWSCHEMA = self.K
         rec = self.rec
         if kind == K_FRAME:
-            rec.frame(self.links[link], self.dirs[d], bytes(payload), sim_ns, wall_ns)
+            rec.frame(self.links[link], self.dirs[d], bytes(payload), sim_ns, wall_ns,
+                      decoded=pre)
         elif kind == K_ROW:
             rec.json_row(INTERNALS_TOPIC, self.template, self.row.unpack(payload), sim_ns,
-                         wall_ns)
+                         wall_ns, payload=pre)
         elif kind == K_ROWJSON:   # formatted by the controller (before issue 16)
             rec.json_bytes(INTERNALS_TOPIC, bytes(payload), sim_ns, wall_ns)
         elif kind == K_JSON:
@@ -134,12 +136,16 @@ class RecordApplier:
         return True
 
     def set_schema(self, s: dict) -> None:
-        from ..logrow import INTERNALS_TOPIC, internals_row, internals_schema
-        fields = [(name, int(n)) for name, n in s["fields"]]
-        self.schema = fields
-        self.rec.declare_json(INTERNALS_TOPIC, internals_schema(fields))
-        self.row = struct.Struct("<%dd" % sum(n for _, n in fields))
-        self.template = internals_row(fields)
+        from ..logrow import internals_schema
+        self.schema, self.row, self.template = row_layout(s)
+        self.rec.declare_json(INTERNALS_TOPIC, internals_schema(self.schema))
+
+
+def row_layout(s: dict):
+    """A K_ROWSCHEMA record's ``[(name, n)]``, its rows' ``struct`` and their ``JsonRow``."""
+    from ..logrow import internals_row
+    fields = [(name, int(n)) for name, n in s["fields"]]
+    return fields, struct.Struct("<%dd" % sum(n for _, n in fields)), internals_row(fields)
 
 
 class Deriver:
@@ -152,7 +158,7 @@ class Deriver:
     the wall time of its last record read (each process stamps its records from its own
     clock, in order), or what the caller knows (the run driver's own records are stamped
     under the lock it reads them under, so "now" bounds them).  Over finished files,
-    ``read(); emit(final=True)`` is the whole merge at once (:func:`derive`)."""
+    ``read(); emit()`` is the whole merge at once (:func:`derive`)."""
 
     def __init__(self, directory, rec):
         from .topics import FAULTS_SCHEMA, FAULTS_TOPIC
@@ -170,6 +176,7 @@ class Deriver:
         self.hello: dict = {}
         self.stats: dict = {}
         self.records = 0
+        self.precoded = 0   # records whose JSON the precoder made
 
     def read(self, closed=None, bounds=None) -> None:
         """Take the new whole records of every source; ``closed``: names of sources that will
@@ -201,10 +208,11 @@ class Deriver:
                 if f is not None:
                     f.close()
 
-    def emit(self) -> int:
-        """Apply every settled record; returns how many went into the recording."""
+    def emit(self, pre=None) -> int:
+        """Apply every settled record; returns how many went into the recording. ``pre``: a
+        :class:`Precoded` stream of the records' JSON (finished spools only)."""
         if all(self.closed):
-            return self._emit_all()
+            return self._emit_all(pre)
         pending, closed, bound = self.pending, self.closed, self.bound
         n0 = self.records
         nsrc = len(SOURCES)
@@ -225,39 +233,227 @@ class Deriver:
             take(i, pending[i].popleft())
         return self.records - n0
 
-    def _emit_all(self) -> int:
-        """:meth:`emit` once every source is closed: the same order (by wall time, then source,
-        then place) by ``heapq.merge`` (~1 µs a record against the scan's ~3)."""
+    def _emit_all(self, pre=None) -> int:
+        """:meth:`emit` once every source is closed: :func:`merged` (~1 µs a record against the
+        scan's ~3)."""
         n0 = self.records
         take = self._take
-        streams = [[(r[4], i, k, r) for k, r in enumerate(q)] for i, q in enumerate(self.pending)]
+        pending = [list(q) for q in self.pending]
         for q in self.pending:
             q.clear()
-        for _, i, _, r in heapq.merge(*streams):
-            take(i, r)
+        if pre is None:
+            for i, r in merged(pending):
+                take(i, r)
+        else:
+            nxt = pre.next
+            for i, r in merged(pending):
+                take(i, r, nxt(i, r[4]))
+            self.precoded += pre.taken
         return self.records - n0
 
-    def _take(self, i: int, r: tuple) -> None:
+    def _take(self, i: int, r: tuple, pre=None) -> None:
         kind = r[0]
         if kind == self.K_HELLO:
             self.hello[SOURCES[i]] = json.loads(r[5])
         elif kind == self.K_STATS:
             self.stats[SOURCES[i]] = json.loads(r[5])
-        elif self.appliers[i].apply(*r):
+        elif self.appliers[i].apply(*r, pre=pre):
             self.records += 1
 
     def summary(self) -> dict:
         return {"records": self.records, "hello": self.hello, "stats": self.stats}
 
 
-def derive(directory, rec) -> dict:
+def merged(sources):
+    """``(source index, record)`` of every record of finished sources (lists in their order),
+    in :class:`Deriver`'s order: by wall time, then source, then place."""
+    streams = [[(r[4], i, k, r) for k, r in enumerate(q)] for i, q in enumerate(sources)]
+    for _, i, _, r in heapq.merge(*streams):
+        yield i, r
+
+
+# -- the derive over two processes ------------------------------------------------------------
+# A third of a record's derive is its JSON (the fast decoder's template of a frame, a row's
+# JsonRow): a pure function of the record.  Over a finished spool large enough, derive() starts
+# the precoder (``python -m quadftc_sitl.recording.spool DIR``), which walks the same merge and
+# sends every record's JSON down a pipe while this process writes the MCAP and takes each JSON
+# as it comes.  One stream entry per merged record: PRE (source, msgid, wall_ns, JSON length,
+# -1: none) + the JSON.  The precoder only saves work: what it does not deliver, or delivers
+# for another record than the one at hand, is made here (Precoded.next).
+PRE = struct.Struct("<BxxxIqi")
+PRE_ROW = 0xFFFFFFFF           # the msgid of a row's entry (MAVLink ids have 24 bits)
+PARALLEL_MIN_BYTES = 2 << 20   # smaller spools (< ~4k steps): starting a process does not pay
+
+
+class Precoder:
+    """One source's records' JSON, as the recorder makes it (``RecordApplier``'s kinds):
+    ``(msgid, json)`` of a frame, ``(PRE_ROW, json)`` of a row, or None (the recorder's)."""
+
+    def __init__(self):
+        from .fastdecode import fast_decoder
+        t = _stream()
+        self.K_FRAME, self.K_ROW, self.K_ROWSCHEMA = t.K_FRAME, t.K_ROW, t.K_ROWSCHEMA
+        self.fast = fast_decoder()
+        self.row = self.template = None
+
+    def __call__(self, kind: int, payload: bytes):
+        if kind == self.K_FRAME:
+            r = self.fast(payload)
+            return None if r is None else (r[0].msgid, r[2])
+        if kind == self.K_ROW:
+            js = self.template.encode(self.row.unpack(payload)) if self.template else None
+            return None if js is None else (PRE_ROW, js)
+        if kind == self.K_ROWSCHEMA:
+            _, self.row, self.template = row_layout(json.loads(payload))
+        return None
+
+
+def precode(directory, out) -> int:
+    """The precoder: the JSON of every record of a finished spool, in the merged order, to the
+    binary stream ``out``. Returns the records."""
+    d = Path(directory)
+    sources = [read_records(d / f"{s}.rec") if (d / f"{s}.rec").exists() else []
+               for s in SOURCES]
+    coders = [Precoder() for _ in SOURCES]
+    pack = PRE.pack
+    block: list = []
+    size = n = 0
+    for i, r in merged(sources):
+        p = coders[i](r[0], r[5])
+        if p is None:
+            block.append(pack(i, 0, r[4], -1))
+        else:
+            block.append(pack(i, p[0], r[4], len(p[1])))
+            block.append(p[1])
+            size += len(p[1])
+        n += 1
+        if size >= 1 << 20:
+            out.write(b"".join(block))
+            block.clear()
+            size = 0
+    out.write(b"".join(block))
+    out.flush()
+    return n
+
+
+class Precoded:
+    """This process's end of the precoder.  :meth:`next` gives the JSON of the merge's next
+    record in the form the recorder takes (``decoded`` of a frame, ``payload`` of a row), or
+    None: made here.  It never waits for the precoder: a record whose entry has not arrived
+    is made here and its entry skipped when it comes, so a precoder that gets no core (it runs
+    at SCHED_IDLE) costs a read attempt a record, not a wait.  A stream that ends early or
+    names another record than the one at hand (a precoder that died, a bug) is dropped."""
+
+    def __init__(self, directory, argv=None):
+        import subprocess
+        import sys
+        from .fastdecode import spec_for
+        self.spec_for, self.specs = spec_for, {}
+        self.buf, self.off = b"", 0
+        self.k = 0        # the merge's record at hand
+        self.j = 0        # the stream's next entry
+        self.taken = 0    # entries used
+        self.proc = subprocess.Popen(
+            argv or [sys.executable, "-m", "quadftc_sitl.recording.spool", os.fspath(directory)],
+            stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+        self.fd = self.proc.stdout.fileno()
+        os.set_blocking(self.fd, False)
+        self.ok = True
+
+    def _more(self) -> bool:
+        """Whatever the precoder has sent since (False: nothing yet, or its end)."""
+        try:
+            more = os.read(self.fd, 1 << 20)
+        except BlockingIOError:
+            return False
+        if not more:   # its end: every entry is in, or it died
+            self.ok = False
+            return False
+        self.buf = self.buf[self.off:] + more
+        self.off = 0
+        return True
+
+    def next(self, i: int, wall_ns: int):
+        k = self.k
+        self.k = k + 1
+        hl, unpack = PRE.size, PRE.unpack_from
+        while self.ok or len(self.buf) - self.off >= hl:
+            buf, off = self.buf, self.off
+            if len(buf) - off < hl:
+                if not self._more():
+                    return None
+                continue
+            src, msgid, wall, jl = unpack(buf, off)
+            end = off + hl + max(jl, 0)
+            if end > len(buf):
+                if not self._more():
+                    return None
+                continue
+            self.off = end
+            j = self.j
+            self.j = j + 1
+            if j < k:
+                continue   # made here already
+            if src != i or wall != wall_ns:
+                return self._drop()
+            if jl < 0:
+                return None
+            self.taken += 1
+            js = buf[off + hl:end]
+            if msgid == PRE_ROW:
+                return js
+            spec = self.specs.get(msgid)
+            if spec is None:
+                spec = self.specs[msgid] = self.spec_for(msgid)
+                if spec is None:
+                    return self._drop()
+            return (spec, None, js)
+        return None
+
+    def _drop(self):
+        self.ok = False
+        self.buf, self.off = b"", 0
+        self.close()
+        return None
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.stdout.close()
+        self.proc.wait()
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def derive(directory, rec, parallel: bool | None = None, argv=None) -> dict:
     """Replay a (finished) spool directory into ``rec``, merged as :class:`Deriver` says.
-    Returns {"records": n, "hello": {...}, "stats": {...}}: the children's hello and stats
-    records, which are not MCAP messages."""
+    Returns {"records": n, "hello": {...}, "stats": {...}, "precoded": n}: the children's
+    hello and stats records, which are not MCAP messages, and how many records' JSON the
+    precoder made.  ``parallel``: with the precoder (None: if this process may use two cores
+    and the spool is large); the same file either way (``tests/test_recording_spool.py``).
+    ``argv``: the precoder's command (tests)."""
     d = Deriver(directory, rec)
     d.read()
-    d.emit()
-    return d.summary()
+    if parallel is None:
+        parallel = _cores() >= 2 and sum(
+            f.stat().st_size for f in Path(directory).glob("*.rec")) >= PARALLEL_MIN_BYTES
+    pre = None
+    if parallel:
+        try:
+            pre = Precoded(directory, argv)
+        except OSError:
+            pre = None
+    try:
+        d.emit(pre)
+    finally:
+        if pre is not None:
+            pre.close()
+    return {**d.summary(), "precoded": d.precoded}
 
 
 def recover_with_spool(path, out):
@@ -306,3 +502,15 @@ def recover_with_spool(path, out):
         os.unlink(out)
         raise LogError(f"{path}: nothing recoverable, the spool holds no record")
     return check(out)
+
+
+if __name__ == "__main__":   # the precoder of derive(parallel=True)
+    import sys
+    try:   # only a core nothing else wants: the caller makes what this has not made
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
+    try:
+        precode(sys.argv[1], sys.stdout.buffer)
+    except BrokenPipeError:   # the caller is done (or gave up on this stream)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
