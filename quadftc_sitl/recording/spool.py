@@ -353,6 +353,7 @@ class Precoded:
         self.k = 0        # the merge's record at hand
         self.j = 0        # the stream's next entry
         self.taken = 0    # entries used
+        self.retry_at = 0
         self.proc = subprocess.Popen(
             argv or [sys.executable, "-m", "quadftc_sitl.recording.spool", os.fspath(directory)],
             stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
@@ -362,9 +363,12 @@ class Precoded:
 
     def _more(self) -> bool:
         """Whatever the precoder has sent since (False: nothing yet, or its end)."""
+        if self.k < self.retry_at:
+            return False
         try:
             more = os.read(self.fd, 1 << 20)
-        except BlockingIOError:
+        except BlockingIOError:   # behind: look again some records later (a syscall each)
+            self.retry_at = self.k + 64
             return False
         if not more:   # its end: every entry is in, or it died
             self.ok = False
