@@ -359,6 +359,11 @@ class Precoded:
             stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
         self.fd = self.proc.stdout.fileno()
         os.set_blocking(self.fd, False)
+        try:   # a 1 MiB pipe (Linux's F_SETPIPE_SZ; the default 64 KiB is a read per ~60 records)
+            import fcntl
+            fcntl.fcntl(self.fd, 1031, 1 << 20)
+        except (ImportError, OSError):
+            pass
         self.ok = True
 
     def _more(self) -> bool:
