@@ -980,7 +980,30 @@ def whole_run(argv: list[str], source: Path | None, workdir: Path,
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"quadftc run {argv} failed:\n{p.stderr[-3000:]}")
-    return {"wall_s": wall}
+    return {"wall_s": wall, **_run_phases(workdir, wall)}
+
+
+def _run_phases(workdir: Path, wall: float) -> dict:
+    """Where a whole run's time went, from the phases its driver wrote into the recording
+    (``quadftc.link.stats`` ``timing``, s from the driver's start): the start (to the first
+    heartbeat), the flight, and after it (the children's exit, the derive, closing the file;
+    with the interpreter's own start and exit, what is left of the wall time)."""
+    from mcap.reader import make_reader
+    files = sorted(Path(workdir).rglob("*.mcap"), key=lambda q: q.stat().st_mtime)
+    if not files:
+        return {}
+    try:
+        with open(files[-1], "rb") as f:
+            st = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        st = st.get("quadftc.link.stats", {})
+        t = json.loads(st["timing"])
+        out = {"phase_start_s": t["heartbeat"], "phase_flight_s": t["flown"] - t["heartbeat"],
+               "phase_after_s": wall - t["flown"]}
+        if "derive_precoded" in st:
+            out["derive_precoded"] = float(st["derive_precoded"])
+        return out
+    except (OSError, KeyError, ValueError, TypeError):
+        return {}
 
 
 def replay_window(mcap: Path, source: Path | None, start_s: float, end_s: float,
@@ -1117,8 +1140,11 @@ def run_figures(work: Path, rounds: int, quick: bool, today: str | None,
             add(f"{name}:run_1000_steps_s", again(whole_run,
                 [str(SCENARIO), "--law", LAW, "--no-report", "--steps", "1000"], src,
                 work / f"w1k-{name}")["wall_s"])
-            add(f"{name}:run_flight_s", again(whole_run, full_args, src,
-                                                  work / f"wfull-{name}")["wall_s"])
+            x = again(whole_run, full_args, src, work / f"wfull-{name}")
+            add(f"{name}:run_flight_s", x["wall_s"])
+            for k in ("phase_start_s", "phase_flight_s", "phase_after_s", "derive_precoded"):
+                if k in x:
+                    add(f"{name}:{k}", x[k])
             mcap = work / f"wfull-{name}" / "scenario2" / f"{LAW}.mcap"
             dur = flight_steps * 0.001 if flight_steps else 100.0
             a = 20.0 if dur >= 30 else dur / 5   # 10 s (20..30 s) of a 100 s flight
@@ -1181,6 +1207,10 @@ def run_table(res: dict) -> str:
     row("PX4 TCP link, 250 Hz sensors (steps/s)", "px4_250hz_loop")
     row("quadftc run --steps 1000, whole (s)", "run_1000_steps_s", "{:.2f}", inverse=True)
     row(f"quadftc run, one {dur:g} s flight, whole (s)", "run_flight_s", "{:.2f}", inverse=True)
+    row("  its start, to the first heartbeat (s)", "phase_start_s", "{:.2f}", inverse=True)
+    row("  its flight (s)", "phase_flight_s", "{:.2f}", inverse=True)
+    row("  after the flight: derive, close, exit (s)", "phase_after_s", "{:.2f}", inverse=True)
+    row("  records whose JSON the precoder made", "derive_precoded")
     row("replay of a 10 s window: first frame (s)", "replay_first_frame_s", "{:.2f}",
         inverse=True)
     row("  its sending time / (10 s / speed 2)", "replay_pace", "{:.2f}")
