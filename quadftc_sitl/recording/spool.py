@@ -514,7 +514,11 @@ def recover_with_spool(path, out):
 
 
 if __name__ == "__main__":   # the precoder of derive(parallel=True)
+    import signal
     import sys
+    # a terminal's Ctrl-C reaches the whole group: the derive it helps goes on (the file is
+    # finished on Ctrl-C too), and ends this with the pipe
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:   # only a core nothing else wants: the caller makes what this has not made
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except (AttributeError, OSError):
