@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _sitl import SCENARIO
+from _sitl import scenario_text
 from quadftc_sitl import sim
 from quadftc_sitl.config import ConfigError
 from quadftc_sitl.controllers.closedloop import flight_arrays
@@ -115,11 +115,11 @@ def test_plant_file_keys(tmp_path):
     assert v.rotor_time_constants_s() == (0.01, 0.02)
     # a scenario's [plant] overrides the vehicle file's
     s = tmp_path / "s.toml"
-    s.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix(), duration=1.0, fault_t=0.5)
+    s.write_text(scenario_text("robust", 1.0)
                  + '\n[plant]\nmodel = "rigid_body"\n')
     assert load_scenario(s).vehicle.plant_model == "rigid_body"
     assert load_scenario(s).plant_vehicle().plant_model == "rigid_body"
-    s.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix(), duration=1.0, fault_t=0.5)
+    s.write_text(scenario_text("robust", 1.0)
                  + '\n[plant]\nmodel = "rigid"\n')
     with pytest.raises(ConfigError, match="plant.model"):
         load_scenario(s)
@@ -130,8 +130,7 @@ def test_lockstep_link_equals_in_process(tmp_path):
     """Two real processes over UDP on 127.0.0.1 in lockstep fly the rigid body to the bit as the
     in-process loop does (a fault at 0.5 s; the scenario's [plant] picks the model)."""
     path = tmp_path / "rigid.toml"
-    path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix(), duration=1.0,
-                                    fault_t=0.5) + '\n[plant]\nmodel = "rigid_body"\n')
+    path.write_text(scenario_text("robust", 1.0) + '\n[plant]\nmodel = "rigid_body"\n')
     sc = load_scenario(path)
     assert sc.vehicle.plant_model == "rigid_body"
     r = run_flights(str(path), ["nn_anftsmc"], out=str(tmp_path / "f"), gcs="none", quiet=True,
@@ -206,7 +205,7 @@ def test_campaign_scenario_file_keeps_the_plant(tmp_path):
     scenario', the stored base) keeps a [plant] the base scenario set."""
     from quadftc_sitl.campaign.spec import scenario_toml
     s = tmp_path / "s.toml"
-    s.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix(), duration=1.0, fault_t=0.5)
+    s.write_text(scenario_text("robust", 1.0)
                  + '\n[plant]\nmodel = "rigid_body"\n')
     sc = load_scenario(s)
     out = tmp_path / "back.toml"

@@ -11,17 +11,17 @@ from _sitl import channel_counts, metadata
 from quadftc_sitl.app.run import flight_counts, run_flights
 from quadftc_sitl.scenario import load_scenario
 from quadftc_sitl.sim import simulate
-from test_link_lockstep import SCENARIO
+from _sitl import scenario_text
+from test_link_lockstep import FAULTS
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def px4_flights(tmp_path_factory):
-    from quadftc_sitl.vehicle_file import DEFAULT_VEHICLE
     d = tmp_path_factory.mktemp("runpx4")
     path = d / "linktest.toml"
-    path.write_text(SCENARIO.format(vehicle=DEFAULT_VEHICLE.as_posix()))
+    path.write_text(scenario_text("linktest", 1.0, FAULTS))
     out = {}
     for state in ("truth", "estimate"):
         out[state] = run_flights(str(path), ["nn_anftsmc"], out=str(d / state), gcs="none",
