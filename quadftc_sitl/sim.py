@@ -12,6 +12,11 @@ plain-Python law, so both give the same trajectory.
 """
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
+
 import numpy as np
 
 from .controllers import AxisModel, make_law
@@ -35,62 +40,220 @@ PROGRESS_EVERY = 5000   # steps between progress(k, n) calls
 def ensure_compiled() -> None:
     """Load (or, on a cold cache, compile, saying so on stderr) the flight core."""
     from .controllers import LAWS
-    from .controllers import flight
+    from .controllers import closedloop, flight
     from .core import plant, reference_jit, wire
     sentinels = [plant.plant_step, plant.encode_plant_into, wire.decode_state_into,
                  wire.euler_rates_into,
                  wire.encode_controls_into, wire.decode_controls_into, reference_jit.reference_into,
                  flight.flight_output, plant.vehicle_state_frame, plant.vehicle_controls_frame,
                  wire.pack_state_frame, wire.pack_controls_frame, wire.parse_state_frame,
-                 wire.parse_controls_frame, wire.frame_into, wire.record_into]
+                 wire.parse_controls_frame, wire.frame_into, wire.record_into,
+                 closedloop.state_frame_in, closedloop.controls_frame_out]
     for cls in LAWS.values():
         sentinels += [cls.step, cls.internals_into, cls.fly, cls.frame]
     jit.warm("core", sentinels, _warm_up)
 
 
 def _warm_up(stage=lambda label: None) -> None:
-    """Every compiled function once, on a tiny flight of each built-in law (``stage(law)``
-    after each: the progress of a cold compile)."""
+    """Every compiled function once, on a cold cache (``stage(label)`` after each part: the
+    progress of a cold compile). On two cores in two processes at once, each compiling its
+    own part into the one cache, the second one (:func:`warm_part`) started first:
+
+    ============================  =============================================================
+    here                          second process
+    ============================  =============================================================
+    the wire functions both       (starting)
+    sides call (frames, records)
+    the controller's side: one    the vehicle's side: the plant's step (both plant models), its
+    law of each law module        state, its two frame functions
+    through the shells, the
+    controller's frame halves
+    the laws of half the law      the laws of the other modules: each one's flight loop
+    modules: each one's flight    (``fly``) and frame function (``frame``)
+    loop and frame function
+    ============================  =============================================================
+
+    Numba keeps a function's compiled specialisations in one index file per function, which
+    two processes adding different specialisations would race on; so what the two compile at
+    once is disjoint but for a few small wire functions, which have one specialisation each
+    (``core/jit.py``, ``_Dispatcher``): if both compile one, both write the same entry. The laws
+    of one module go to one process (their helpers, such as ``nftsmc.surface``, take one
+    specialisation per law). The laws' flight loops call the plant's step, so they wait for
+    the vehicle's side to be in the cache. With one core, or if the second process cannot
+    start or fails, all of it here, one part after the other.
+    """
     from .controllers import LAWS
+    groups: dict[str, list[str]] = {}
+    for name, cls in LAWS.items():
+        groups.setdefault(cls.step.__module__, []).append(name)
+    mine, theirs = _split(list(groups.values()))
+    child = _start_warm_child(theirs) if _cores() >= 2 else None
+    if child is None:
+        mine, theirs = mine + theirs, []
+    _warm_wire()
+    for names in groups.values():
+        _warm_controller_side(names[0])
+    if child is None or not _child_says(child, "vehicle"):
+        _warm_vehicle_side()
+        if child is not None:   # it failed: its laws here too
+            mine, theirs, child = mine + theirs, [], _ended(child)
+    stage("core")
+    for name in mine:
+        _warm_law(name)
+        stage(name)
+    if child is not None:
+        if not _child_says(child, "done"):
+            _ended(child)
+            for name in theirs:
+                _warm_law(name)
+        else:
+            child.wait()
+        stage(" ".join(theirs))
+
+
+def _split(groups: list[list[str]]) -> tuple[list[str], list[str]]:
+    """Whole groups of laws for here and for the second process, their counts balanced."""
+    here: list[str] = []
+    there: list[str] = []
+    for g in sorted(groups, key=len, reverse=True):
+        (here if len(here) <= len(there) else there).extend(g)
+    return here, there
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:   # not Linux
+        return os.cpu_count() or 1
+
+
+def _start_warm_child(names: list[str]):
+    """The second process of a cold compile (:func:`warm_part`), or None if it cannot start.
+    It compiles into the same cache: the directory follows from the same source and
+    environment (``core/jitcache.py``)."""
+    code = f"from quadftc_sitl.sim import warm_part; warm_part({names!r})"
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))   # this very package
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    err = tempfile.TemporaryFile("w+")   # not a pipe: nobody reads it while it runs
+    try:
+        child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.PIPE, stderr=err, text=True, env=env)
+    except OSError:
+        err.close()
+        return None
+    child.err_file = err
+    return child
+
+
+def _child_says(child, word: str) -> bool:
+    """Wait for the second process's line ``word`` (a part of it done); False if it ended
+    first (it failed: what it said on stderr is shown)."""
+    for line in child.stdout:
+        if line.strip() == word:
+            return True
+    child.wait()
+    child.err_file.seek(0)
+    err = child.err_file.read()
+    print(f"\nquadftc: the second compiling process failed ({child.returncode}): "
+          f"{err.strip()[-300:]}; compiling its part here", file=sys.stderr, flush=True)
+    return False
+
+
+def _ended(child) -> None:
+    if child.poll() is None:
+        child.kill()
+    child.wait()
+    return None
+
+
+def warm_part(names: list[str]) -> None:
+    """The second process of a cold compile (:func:`_warm_up`): the vehicle's side, then the
+    laws ``names``, saying ``vehicle`` and ``done`` on stdout as each part is in the cache."""
+    jit.assume_warm("core")   # simulate()'s ensure_compiled must not compile the whole again
+    _warm_vehicle_side()
+    print("vehicle", flush=True)
+    for name in names:
+        _warm_law(name)
+    print("done", flush=True)
+
+
+def _frame_buffers():
+    u8, i64 = np.uint8, np.int64
+    return (np.zeros(wire.MAV_MAX_FRAME, u8), np.zeros(1 << 16, u8),
+            np.zeros(wire.T_COUNTS + 10, i64), np.zeros(256, u8), np.zeros(wire.N_HDR, i64))
+
+
+def _warm_wire() -> None:
+    """The wire functions both sides' frame functions call (with the types they call them
+    with; what a frame holds does not matter to a compile)."""
+    buf, block, tap, pay, h = _frame_buffers()
+    wire.record_into(block, tap, 0, 0, 0, 0, 0, buf, 0)
+    wire.frame_into(block, tap, True, 0, 0, 0, 0, buf, 0)
+    wire.check_frame(buf, 0, 0, 0, 0, pay, h)
+    wire.finish_frame(buf, 0, 1, 0, 0, 0, 0)
+    wire.decode_controls_into(np.zeros(wire.N_CONTROLS), 4, 0.0, 1.0, False, np.zeros(4))
+    wire.f32(0.0)
+
+
+def _warm_controller_side(name: str) -> None:
+    """The law ``name``'s step and internals through the controller's shells, the shared
+    controller code they call, and the controller process's frame halves (link/controller_node.py
+    FrameSteps: ``state_frame_in``, ``controls_frame_out``)."""
+    from .controllers.closedloop import controls_frame_out, frame_scratch, state_frame_in
+    from .controllers.flight import lag_compensate_into
     from .scenario import DEFAULT_SCENARIO, load_scenario
     sc = load_scenario(DEFAULT_SCENARIO)
-    for name in LAWS:
-        fc, plant = assemble_controller(sc, name, "tuned"), assemble_plant(sc)
-        simulate(sc, name, steps=2)
-        controls = controller_step(fc, vehicle_observation(plant))[1]
-        vehicle_step(plant, controls)
-        fc.law.internals()
-        _warm_frames(fc, plant)
-        stage(name)
+    fc = assemble_controller(sc, name, "tuned")
+    controller_step(fc, HilState(0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0))
+    fc.law.internals()
+    buf, block, tap, _, _ = _frame_buffers()
+    wire.euler_rates_into(fc.obs)          # the rigid body's rates (the flight loops call it)
+    lag_compensate_into(fc.const.lead, np.zeros(3), fc.lead)
+    s = frame_scratch(len(fc.law.INTERNALS))
+    tu = state_frame_in(buf, 0, s)
+    controls_frame_out(fc.const, tu, 0.0, buf, 0, buf, (0, 0, 0, 0, 0), s, block, tap,
+                       (True, True), 0)
+    fc.reset()
 
 
-def _warm_frames(fc: FlightController, plant: Plant) -> None:
-    """The link processes' per-step frame functions once, with the argument types their
-    shells use (link/simlink.py HalfSteps, link/controller_node.py FrameSteps, link/fastmav.py,
-    link/transport.py Tap): a frame made, read back, answered and recorded."""
-    from .controllers.closedloop import frame_scratch
-    law = fc.law
-    u8, i64 = np.uint8, np.int64
-    tx, rx = np.zeros(wire.MAV_MAX_FRAME, u8), np.zeros(wire.MAV_MAX_FRAME, u8)
-    block, tap = np.zeros(1 << 16, u8), np.zeros(wire.T_COUNTS + 10, i64)
-    f, i = np.zeros(7), np.zeros(wire.N_INTS, i64)
-    pay, h = np.zeros(256, u8), np.zeros(wire.N_HDR, i64)
-    wire.pack_state_frame(tx, pay, 0, 0, 0, 0, f, i)
-    n = core_plant.vehicle_state_frame(plant.const, plant.arrays, 0, 0, 0, 0, f, i, pay, tx,
-                                       block, tap, True, 0, 0, 0)
-    wire.parse_state_frame(tx, n, pay, h, f, i)
-    s = frame_scratch(len(law.INTERNALS))
-    s.io[0] = -1
-    m = type(law).frame((law.g, law.model, law.dt, law.torque_limit, law.state),
-                        (fc.const, fc.ref_offsets, fc.ref_sines, fc.lead), tx, n, rx,
-                        (0, 0, 0, 0, 0), s, block, tap, (True, True), 0)
-    core_plant.vehicle_controls_frame(plant.const, plant.arrays, 0, rx, m, 0, pay, h,
+def _warm_vehicle_side() -> None:
+    """The plant's step (one function for both plant models), its state through the wire
+    model, and the vehicle process's two frame functions (link/simlink.py HalfSteps)."""
+    from .core.faults_jit import set_loss
+    from .scenario import DEFAULT_SCENARIO, load_scenario
+    plant = assemble_plant(load_scenario(DEFAULT_SCENARIO))
+    vehicle_step(plant, (0.0,) * 16)
+    vehicle_observation(plant)
+    set_loss(plant.arrays.loss, 0, 0.0)        # what only the flight loops call of the plant
+    core_plant.time_usec_of(0, plant.dt)
+    buf, block, tap, pay, h = _frame_buffers()
+    f, i = np.zeros(7), np.zeros(wire.N_INTS, np.int64)
+    wire.pack_state_frame(buf, pay, 0, 0, 0, 0, f, i)
+    core_plant.vehicle_state_frame(plant.const, plant.arrays, 0, 0, 0, 0, f, i, pay, buf,
+                                   block, tap, True, 0, 0, 0)
+    core_plant.vehicle_controls_frame(plant.const, plant.arrays, 0, buf, 0, 0, pay, h,
                                       np.zeros(wire.N_CONTROLS), np.zeros(4), block, tap, True, 0,
                                       0, 0)
-    wire.pack_controls_frame(tx, pay, 0, 0, 0, 0, np.zeros(wire.N_CONTROLS), 0, 0)
-    wire.parse_controls_frame(tx, m, pay, h, np.zeros(wire.N_CONTROLS))
-    wire.record_into(block, tap, 0, 0, 0, 0, 0, tx, 0)
-    fc.reset()
+    wire.parse_controls_frame(buf, 0, pay, h, np.zeros(wire.N_CONTROLS))
+
+
+def _warm_law(name: str) -> None:
+    """The law ``name``'s own compiled functions: its flight loop (a tiny flight), its step and
+    internals (if not done yet) and its frame function, as FrameSteps calls it."""
+    from .controllers.closedloop import frame_scratch
+    from .scenario import DEFAULT_SCENARIO, load_scenario
+    sc = load_scenario(DEFAULT_SCENARIO)
+    simulate(sc, name, steps=2)
+    fc = assemble_controller(sc, name, "tuned")
+    law = fc.law
+    controller_step(fc, HilState(0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0))
+    law.internals()
+    tx, block, tap, _, _ = _frame_buffers()
+    s = frame_scratch(len(law.INTERNALS))
+    type(law).frame((law.g, law.model, law.dt, law.torque_limit, law.state),
+                    (fc.const, fc.ref_offsets, fc.ref_sines, fc.lead), tx, 0, tx,
+                    (0, 0, 0, 0, 0), s, block, tap, (True, True), 0)
 
 
 def assemble_controller(scenario: Scenario, law: str, preset: str = "tuned",

@@ -174,25 +174,18 @@ ROW_FIXED = 18   # t, attitude 3, reference 3, error 3, torque 3, thrust, motors
 C_OTHER = -1
 
 
-@njit(inline="always")   # into each law's *_frame, as closed_loop
-def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block, tap, keep,
-                     wall_ns):
-    """The controller process's step, in one call: ``rx[:n]``, an unsigned HIL_STATE_QUATERNION
-    frame newer than the last one answered (``s.io[F_LAST_US]``), decoded
-    (``decode_state_into``), :func:`controller_core`, the answer framed into ``tx``
-    (HIL_ACTUATOR_CONTROLS echoing time_usec; ``ids`` = (seq, sysid, compid, mode, flags)),
-    the step's row into ``s.row`` (logrow.STEP_FIELDS then the law's internals). With
-    ``tap``/``block`` (core.wire.frame_into): the state counted on link ``sim_ctl`` rx at
-    ``s.io[F_RX_NS]``, the answer on tx, and with ``keep`` = (frames, row) each recorded.
-    Returns the answer's length; C_OTHER (nothing done) for anything else: a repeated or
-    older state, an unusable one, another message; the shell's general path takes those."""
-    io = s.io
+@njit
+def state_frame_in(rx, n, s):
+    """The law-independent first half of :func:`controller_frame`: ``rx[:n]``, an unsigned
+    HIL_STATE_QUATERNION frame newer than the last one answered (``s.io[F_LAST_US]``), checked
+    and decoded (``decode_state_into``) into ``s.obs``. Returns its time_usec, or C_OTHER
+    (nothing usable: a repeated or older state, an unusable one, another message)."""
     if not parse_state_frame(rx, n, s.pay, s.hdr, s.f, s.i):
         return C_OTHER
     if s.hdr[H_TIME_HI] >= 2147483648:   # past int64: not a time this side makes sense of
         return C_OTHER
     tu = s.hdr[H_TIME_LO] + (s.hdr[H_TIME_HI] << 32)
-    if tu <= io[F_LAST_US]:
+    if tu <= s.io[F_LAST_US]:
         return C_OTHER
     f = s.f
     for k in range(7):
@@ -201,10 +194,16 @@ def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block
     if not decode_state_into(tu, f[F_QW], f[F_QX], f[F_QY], f[F_QZ], f[F_ROLLSPEED],
                              f[F_PITCHSPEED], f[F_YAWSPEED], s.i[I_ALT], s.i[I_VZ], s.obs):
         return C_OTHER
-    g, model, dt_law, lim, st = law
-    cc, ref_off, ref_sines, lead = ctl
-    ut = controller_core(law_step, g, model, dt_law, lim, st, cc, ref_off, ref_sines, lead,
-                         s.obs, s.ref, s.tau, s.wrench, s.u, s.err, s.u_speed, s.controls)
+    return tu
+
+
+@njit
+def controls_frame_out(cc, tu, ut, rx, n, tx, ids, s, block, tap, keep, wall_ns):
+    """The law-independent second half of :func:`controller_frame`, after the law's step
+    (``s.controls``, ``s.internals`` written): the answer framed into ``tx``, the state and
+    the answer counted (and recorded), the step's row written (and recorded). Returns the
+    answer's length."""
+    io = s.io
     seq, sysid, compid, mode, flags = ids
     m = pack_controls_frame(tx, s.pay, seq, sysid, compid, tu, s.controls, mode, flags)
     ns = tu * 1000
@@ -225,8 +224,6 @@ def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block
     decode_controls_into(s.controls, 4, cc.u_min, cc.u_max, cc.speed, s.u_wire)
     for k in range(4):
         row[14 + k] = s.u_wire[k]
-    g, st = law[0], law[4]
-    law_internals(g, st, s.internals)
     for j in range(s.internals.shape[0]):
         for k in range(3):
             row[ROW_FIXED + 3 * j + k] = s.internals[j, k]
@@ -234,6 +231,34 @@ def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block
         row_into(block, tap, ns, wall_ns, row)
     io[F_LAST_US] = tu
     return m
+
+
+@njit(inline="always")   # into each law's *_frame, as closed_loop
+def controller_frame(law_step, law_internals, law, ctl, rx, n, tx, ids, s, block, tap, keep,
+                     wall_ns):
+    """The controller process's step, in one call: ``rx[:n]``, an unsigned HIL_STATE_QUATERNION
+    frame newer than the last one answered (``s.io[F_LAST_US]``), decoded
+    (:func:`state_frame_in`), :func:`controller_core`, the answer framed into ``tx``
+    (HIL_ACTUATOR_CONTROLS echoing time_usec; ``ids`` = (seq, sysid, compid, mode, flags)),
+    the step's row into ``s.row`` (logrow.STEP_FIELDS then the law's internals;
+    :func:`controls_frame_out`). With ``tap``/``block`` (core.wire.frame_into): the state
+    counted on link ``sim_ctl`` rx at ``s.io[F_RX_NS]``, the answer on tx, and with ``keep`` =
+    (frames, row) each recorded. Returns the answer's length; C_OTHER (nothing done) for
+    anything else: a repeated or older state, an unusable one, another message; the shell's
+    general path takes those.
+
+    Only the law's own calls are compiled per law (each law's ``*_frame`` inlines this): the
+    two halves around them are compiled once for every law (a cold compile compiled the
+    whole frame once per law: docs/benchmark.md, "The cold compile again")."""
+    tu = state_frame_in(rx, n, s)
+    if tu < 0:
+        return C_OTHER
+    g, model, dt_law, lim, st = law
+    cc, ref_off, ref_sines, lead = ctl
+    ut = controller_core(law_step, g, model, dt_law, lim, st, cc, ref_off, ref_sines, lead,
+                         s.obs, s.ref, s.tau, s.wrench, s.u, s.err, s.u_speed, s.controls)
+    law_internals(g, st, s.internals)
+    return controls_frame_out(cc, tu, ut, rx, n, tx, ids, s, block, tap, keep, wall_ns)
 
 
 def frame_scratch(n_internals: int) -> FrameScratch:

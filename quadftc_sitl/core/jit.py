@@ -26,6 +26,8 @@ import time
 
 from numba import njit as _numba_njit
 from numba.core import config as _numba_config
+from numba.core import types as _numba_types
+from numba.core.registry import CPUDispatcher as _CPUDispatcher
 
 from .jitcache import cache_dir, source_hash  # noqa: F401  (numba-free: run's driver asks it)
 
@@ -37,12 +39,35 @@ CACHE_DIR = cache_dir()
 _numba_config.CACHE_DIR = CACHE_DIR
 
 
+class _Dispatcher(_CPUDispatcher):
+    """numba's dispatcher, specialised on the types of the arguments a compiled caller passes,
+    not on their values: numba types a constant (``HIL_STATE_QUATERNION_ID``, a literal ``1``)
+    as ``Literal[int](1)`` and compiles the callee once per constant it is called with (a
+    cold compile compiled ``record_into`` six times, ``get_uint`` six). One specialisation
+    per argument type is also what lets two processes compile disjoint parts of the core
+    into one cache at once (``sim._warm_up``): numba keeps a function's specialisations in
+    one index file, which two processes adding different ones would race on."""
+
+    def get_call_template(self, args, kws):
+        return super().get_call_template(
+            tuple(_numba_types.unliteral(a) for a in args),
+            {k: _numba_types.unliteral(v) for k, v in kws.items()})
+
+
+def _dispatcher(fn, options):
+    d = _numba_njit(**options)(fn)
+    if isinstance(d, _CPUDispatcher):   # (not under NUMBA_DISABLE_JIT: the plain function)
+        d.__class__ = _Dispatcher       # the same object and state, one method more
+    return d
+
+
 def njit(fn=None, **options):
-    """``numba.njit(cache=True)`` (usable bare or with options)."""
+    """``numba.njit(cache=True)`` (usable bare or with options), specialised on argument
+    types only (:class:`_Dispatcher`)."""
     options.setdefault("cache", True)
     if fn is None:
-        return lambda f: _numba_njit(**options)(f)
-    return _numba_njit(**options)(fn)
+        return lambda f: _dispatcher(f, options)
+    return _dispatcher(fn, options)
 
 
 def is_cached(*dispatchers) -> bool:
@@ -82,6 +107,12 @@ def warm(name: str, sentinels, run) -> None:
 
     run(stage)
     print(f", done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+
+
+def assume_warm(name: str) -> None:
+    """:func:`warm` of ``name`` does nothing in this process from now on (the second process of
+    a cold compile, which compiles its part without compiling the whole again)."""
+    _announced.add(name)
 
 
 _entries: dict = {}

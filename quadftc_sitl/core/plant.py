@@ -143,7 +143,7 @@ def encode_plant_into(c, a, f, i):
     return encode_state_into(a.x, sfz, f, i)
 
 
-@njit
+@njit(inline="always")   # into vehicle_controls_frame, its one compiled caller
 def vehicle_apply(c, a, step_index, controls, u):
     """HIL_ACTUATOR_CONTROLS.controls -> the command in force (``decode_controls_into``; a
     refused one, False, leaves the last good one held) and one :func:`plant_step`. What the

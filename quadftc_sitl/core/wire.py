@@ -466,21 +466,21 @@ def crc_x25(buf, start, end, crc):
     return crc
 
 
-@njit
+@njit(inline="always")   # a few lines: typed in its callers, not compiled on its own
 def _crc_byte(crc, b):
     tmp = (b ^ (crc & 0xFF)) & 0xFF
     tmp = (tmp ^ (tmp << 4)) & 0xFF
     return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
 
 
-@njit
+@njit(inline="always")   # a few lines: typed in its callers, not compiled on its own
 def put_int(buf, off, v, nbytes):
     """``v`` (an integer, two's complement if negative) little-endian into ``nbytes`` bytes."""
     for k in range(nbytes):
         buf[off + k] = (v >> (8 * k)) & 0xFF
 
 
-@njit
+@njit(inline="always")   # a few lines: typed in its callers, not compiled on its own
 def get_uint(buf, off, nbytes):
     v = np.int64(0)
     for k in range(nbytes):
@@ -509,7 +509,7 @@ def finish_frame(buf, msgid, full_len, crc_extra, seq, sysid, compid):
     return end + 2
 
 
-@njit
+@njit(inline="always")   # a few lines: typed in its callers, not compiled on its own
 def _payload_into(buf, pay, full_len):
     """The payload assembled in ``pay`` behind the header in ``buf``."""
     for k in range(full_len):
@@ -628,7 +628,7 @@ def parse_controls_frame(buf, n, pay, h, controls):
     return True
 
 
-@njit
+@njit(inline="always")   # a few lines: typed in its callers, not compiled on its own
 def frame_time_is(h, time_usec):
     """The frame's time_usec (``h``'s two halves) equals ``time_usec`` (>= 0)."""
     return h[H_TIME_HI] == (time_usec >> 32) and h[H_TIME_LO] == (time_usec & 0xFFFFFFFF)
