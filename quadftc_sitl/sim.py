@@ -54,7 +54,7 @@ def ensure_compiled() -> None:
     jit.warm("core", sentinels, _warm_up)
 
 
-def _warm_up(stage=lambda label: None) -> None:
+def _warm_up(stage=lambda label: None, processes: int | None = None) -> None:
     """Every compiled function once, on a cold cache (``stage(label)`` after each part: the
     progress of a cold compile). On two cores in two processes at once, each compiling its
     own part into the one cache, the second one (:func:`warm_part`) started first:
@@ -79,15 +79,18 @@ def _warm_up(stage=lambda label: None) -> None:
     (``core/jit.py``, ``_Dispatcher``): if both compile one, both write the same entry. The laws
     of one module go to one process (their helpers, such as ``nftsmc.surface``, take one
     specialisation per law). The laws' flight loops call the plant's step, so they wait for
-    the vehicle's side to be in the cache. With one core, or if the second process cannot
-    start or fails, all of it here, one part after the other.
+    the vehicle's side to be in the cache. With no core free (one core, or a loaded machine:
+    :func:`_free_cores`; ``processes`` = 1 or 2 decides instead), or if the second process
+    cannot start or fails, all of it here, one part after the other.
     """
     from .controllers import LAWS
     groups: dict[str, list[str]] = {}
     for name, cls in LAWS.items():
         groups.setdefault(cls.step.__module__, []).append(name)
     mine, theirs = _split(list(groups.values()))
-    child = _start_warm_child(theirs) if _cores() >= 2 else None
+    if processes is None:
+        processes = 2 if _free_cores() >= 1.0 else 1
+    child = _start_warm_child(theirs) if processes > 1 and theirs else None
     if child is None:
         mine, theirs = mine + theirs, []
     _warm_wire()
@@ -120,11 +123,20 @@ def _split(groups: list[list[str]]) -> tuple[list[str], list[str]]:
     return here, there
 
 
-def _cores() -> int:
+def _free_cores() -> float:
+    """This process's cores less the load average. The second compiling process is started
+    only with a whole core free (on 2 cores, a load average of 1 or less): on the shared
+    2-core VM at load 3-5 two processes took longer than one (50-74 s against 42-53 s:
+    docs/benchmark.md, "The cold compile again")."""
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:   # not Linux
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = 0.0
+    return cores - load
 
 
 def _start_warm_child(names: list[str]):

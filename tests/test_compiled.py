@@ -115,3 +115,91 @@ def test_core_imports_nothing_above_it():
                        timeout=120, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == ""
+
+
+def test_compiled_once_per_argument_type_not_per_constant():
+    """core/jit.py's njit: a compiled caller passing constants (module constants, literals)
+    gets one specialisation of the callee per argument type, as a call from Python does; numba's
+    own dispatcher compiles one per constant value (record_into was compiled six times)."""
+    import numba
+    from numba.core.registry import CPUDispatcher
+
+    from quadftc_sitl.core.jit import JIT_DISABLED, njit
+    if JIT_DISABLED:
+        pytest.skip("plain Python: nothing is compiled")
+    K = 7
+
+    @njit(cache=False)
+    def put(buf, k, v):
+        buf[k] = v
+
+    @njit(cache=False)
+    def caller(buf):
+        put(buf, 0, 1)
+        put(buf, 1, K)
+        put(buf, 2, 2)
+
+    buf = np.zeros(4, np.int64)
+    caller(buf)
+    put(buf, 3, 3)
+    assert buf.tolist() == [1, 7, 2, 3]
+    assert len(put.signatures) == 1, put.signatures
+
+    @numba.njit(cache=False)
+    def put_numba(buf, k, v):
+        buf[k] = v
+
+    @numba.njit(cache=False)
+    def caller_numba(buf):
+        put_numba(buf, 0, 1)
+        put_numba(buf, 1, 2)
+
+    caller_numba(buf)
+    assert isinstance(put_numba, CPUDispatcher) and len(put_numba.signatures) == 2, \
+        "numba's dispatcher no longer specialises on constants: core/jit.py's _Dispatcher can go"
+
+
+COLD = """
+import sys
+from quadftc_sitl import sim
+sim._warm_up(processes=int(sys.argv[1]))
+"""
+
+COMPILES = """
+from numba.core import event
+n = []
+class Count(event.Listener):
+    def on_start(self, e):
+        n.append(e.data["dispatcher"].py_func.__qualname__)
+    def on_end(self, e):
+        pass
+event.register("numba:compile", Count())
+from quadftc_sitl import sim
+sim._warm_up(processes=1)
+print(sorted(set(n)))
+"""
+
+
+@pytest.mark.slow
+def test_cold_compile_in_two_processes_fills_the_cache(tmp_path):
+    """sim._warm_up's two processes (each compiling its part into one fresh cache at once)
+    leave a cache from which every compiled function loads: the whole warm-up again in one
+    process compiles nothing, and every law flies from it bit for bit as from the usual
+    cache."""
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        pytest.skip("plain Python: nothing is compiled")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    subprocess.run([sys.executable, "-c", COLD, "2"], env=env, check=True, timeout=600)
+    p = subprocess.run([sys.executable, "-c", COMPILES], env=env, check=True, timeout=600,
+                       capture_output=True, text=True)
+    compiled = [q for q in eval(p.stdout.strip().splitlines()[-1])
+                if not q.startswith(("ol_", "_ol_", "impl"))]   # numba's own, never cached
+    assert compiled == [], compiled
+    sc = scenario2_early_faults()
+    for law in LAWS:
+        out = tmp_path / f"{law}.npy"
+        subprocess.run([sys.executable, "-c", FLY, law, "300", str(out)], env=env, check=True,
+                       timeout=300)
+        log = simulate(sc, law, steps=300)
+        here = np.concatenate([log.attitude, log.motors, log.internals["s"]], axis=1)
+        assert np.array_equal(np.load(out), here), law
