@@ -84,12 +84,13 @@ def _warm_up(stage=lambda label: None, processes: int | None = None) -> None:
     cannot start or fails, all of it here, one part after the other.
     """
     from .controllers import LAWS
+    jit.assume_warm("core")   # (ensure_compiled in simulate() below: not this again)
     groups: dict[str, list[str]] = {}
     for name, cls in LAWS.items():
         groups.setdefault(cls.step.__module__, []).append(name)
     mine, theirs = _split(list(groups.values()))
     if processes is None:
-        processes = 2 if _free_cores() >= 1.0 else 1
+        processes = 2 if _free_cores() >= 0.5 else 1
     child = _start_warm_child(theirs) if processes > 1 and theirs else None
     if child is None:
         mine, theirs = mine + theirs, []
@@ -125,9 +126,10 @@ def _split(groups: list[list[str]]) -> tuple[list[str], list[str]]:
 
 def _free_cores() -> float:
     """This process's cores less the load average. The second compiling process is started
-    only with a whole core free (on 2 cores, a load average of 1 or less): on the shared
-    2-core VM at load 3-5 two processes took longer than one (50-74 s against 42-53 s:
-    docs/benchmark.md, "The cold compile again")."""
+    with half a core free or more (on 2 cores, a load average of 1.5 or less; the minute
+    before a first run usually holds its install): on the shared 2-core VM two processes took
+    21-31 s against one's 52-62 s at load 1.0-1.4, as long at 1.7, and longer at 3.4-4.7
+    (docs/benchmark.md, "The cold compile again")."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:   # not Linux
