@@ -19,7 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import wire
 from .jit import entry, njit
+from .plant import encode_plant_into
 from .sensor_model import SensorModel
 from .wire import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST, _DEG_PER_M_NORTH,
                    euler_to_quaternion_)
@@ -190,6 +192,85 @@ def gps_fix_into(x, c, n, out):
     out[G_VEL] = mavlink_int(speed * 100, 0, 65534)
     out[G_COG] = mavlink_int(math.degrees(math.atan2(ve, vn)) % 360 * 100, 0, 35999) \
         if speed > 0.05 else 65535
+
+
+# -- PX4's sensor frame on the wire (link/px4link.py) -------------------------------------------
+# what HIL_GPS carries besides the fix (px4link's docstring): 3D fix, eph/epv 0.3 m/0.4 m, 10
+# satellites
+GPS_FIX_TYPE, GPS_EPH_CM, GPS_EPV_CM, GPS_SATELLITES = 3, 30, 40, 10
+
+
+@njit
+def sensor_values_into(imu, v):
+    """A HIL_SENSOR frame's values (``imu``, S_*) as the message's N_SENSOR_FLOATS floats in
+    wire order (``diff_pressure`` 0: no airspeed sensor)."""
+    for k in range(9):
+        v[k] = imu[k]
+    v[9] = imu[S_ABS_PRESSURE]
+    v[10] = 0.0
+    v[11] = imu[S_PRESSURE_ALT]
+    v[12] = imu[S_TEMPERATURE]
+
+
+@njit
+def gps_fields_into(fix, g):
+    """A HIL_GPS fix (``fix``, G_*) as the message's integer fields (``core.wire`` GP_*)."""
+    g[wire.GP_FIX] = GPS_FIX_TYPE
+    g[wire.GP_LAT], g[wire.GP_LON], g[wire.GP_ALT] = fix[G_LAT], fix[G_LON], fix[G_ALT]
+    g[wire.GP_EPH], g[wire.GP_EPV] = GPS_EPH_CM, GPS_EPV_CM
+    g[wire.GP_VEL], g[wire.GP_COG] = fix[G_VEL], fix[G_COG]
+    g[wire.GP_VN], g[wire.GP_VE], g[wire.GP_VD] = fix[G_VN], fix[G_VE], fix[G_VD]
+    g[wire.GP_SATS] = GPS_SATELLITES
+    g[wire.GP_ID] = 0
+    g[wire.GP_YAW] = 0
+
+
+@njit
+def _frame_out(one, n, tx, pos, block, tap, keep, link, sim_ns, wall_ns):
+    """A frame built in ``one`` appended to ``tx`` at ``pos``, counted and recorded (tx)."""
+    for k in range(n):
+        tx[pos + k] = one[k]
+    wire.frame_into(block, tap, keep, link, 0, sim_ns, wall_ns, one, n)
+    return pos + n
+
+
+@njit
+def sensor_frame_into(c, a, sc, n_imu, n_gps, gps_due, truth_due, time_usec, seq, sysid, compid,
+                      accel, imu, fix, v, g, f, i, one, pay, tx, block, tap, keep, link, sim_ns,
+                      wall_ns):
+    """The simulator's sensor frame (``link/px4link.py``) in one call, from the plant
+    (``core.plant`` const ``c``, arrays ``a``): HIL_GPS (``gps_due``, draws ``n_gps``), the
+    ground truth HIL_STATE_QUATERNION (``truth_due``) and HIL_SENSOR (draws ``n_imu``), in that
+    order, framed one after another into ``tx`` with sequence numbers from ``seq``, each
+    counted and (``keep``) recorded on ``link`` tx. The thrust is Eq. 7's first row of what
+    the rotors make (``a.applied``, the plant's mixer). Returns the bytes written and the
+    frames; (0, 0), nothing written, if the truth is due and the state is not finite (the
+    shell's path says so)."""
+    if truth_due and not encode_plant_into(c, a, f, i):
+        return 0, 0
+    thrust = c.A[0, 0] * a.applied[0]
+    for j in range(1, 4):
+        thrust += c.A[0, j] * a.applied[j]
+    p = c.params
+    specific_force_frd_into(a.x, thrust, p.mass_kg, p.drag[0], p.drag[1], p.drag[2], accel)
+    imu_sample_into(a.x, accel, sc, n_imu, imu)
+    pos = 0
+    nf = 0
+    if gps_due:
+        gps_fix_into(a.x, sc, n_gps, fix)
+        gps_fields_into(fix, g)
+        n = wire.pack_gps_frame(one, pay, (seq + nf) & 0xFF, sysid, compid, time_usec, g)
+        pos = _frame_out(one, n, tx, pos, block, tap, keep, link, sim_ns, wall_ns)
+        nf += 1
+    if truth_due:
+        n = wire.pack_state_frame(one, pay, (seq + nf) & 0xFF, sysid, compid, time_usec, f, i)
+        pos = _frame_out(one, n, tx, pos, block, tap, keep, link, sim_ns, wall_ns)
+        nf += 1
+    sensor_values_into(imu, v)
+    n = wire.pack_sensor_frame(one, pay, (seq + nf) & 0xFF, sysid, compid, time_usec, v,
+                               ALL_BITS, 0)
+    pos = _frame_out(one, n, tx, pos, block, tap, keep, link, sim_ns, wall_ns)
+    return pos, nf + 1
 
 
 # -- the Python shells (named tuples in, named tuples out) -------------------------------------

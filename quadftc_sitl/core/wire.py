@@ -700,3 +700,160 @@ def f32_decimal(v: float) -> float:
         if _F1.pack(d) == want:
             return d
     return v
+
+
+# -- PX4's simulator frames over TCP: HIL_SENSOR, HIL_GPS, and the byte stream -----------------
+# The same framing as the two messages above (MAVLink 2, trailing zeros cut, CRC with
+# crc_extra; byte-identical to pymavlink both ways, tests/test_px4_frames.py). On TCP the frames
+# come as a byte stream: :func:`stream_unit` cuts it where pymavlink's parser would, and
+# :func:`take_frames` reads the run of whole frames of the four simulator messages at its head.
+MAV_STX1 = 0xFE
+MAV_SIGNATURE_LEN = 13
+HIL_SENSOR_ID, HIL_SENSOR_CRC, HIL_SENSOR_LEN = 107, 108, 65
+HIL_GPS_ID, HIL_GPS_CRC, HIL_GPS_LEN = 113, 124, 39
+N_SENSOR_FLOATS = 13   # xacc, yacc, zacc, x/y/zgyro, x/y/zmag, abs_pressure, diff_pressure,
+#                        pressure_alt, temperature: HIL_SENSOR's floats in wire order
+# HIL_GPS's fields (int64), as pack_gps_frame takes them and parse_gps_frame gives them
+(GP_FIX, GP_LAT, GP_LON, GP_ALT, GP_EPH, GP_EPV, GP_VEL, GP_VN, GP_VE, GP_VD, GP_COG, GP_SATS,
+ GP_ID, GP_YAW) = range(14)
+N_GPS_FIELDS = 14
+# a row of take_frames' integer output: time_usec (its uint64 bits), the sender's ids, then the
+# message's integer fields (HIL_SENSOR: fields_updated, id; HIL_GPS: GP_*; HIL_STATE_QUATERNION:
+# I_*; HIL_ACTUATOR_CONTROLS: mode, flags)
+R_TIME, R_SYS, R_COMP, R_FIELDS = 0, 1, 2, 3
+N_ROW_INTS, N_ROW_FLOATS = R_FIELDS + N_GPS_FIELDS, 16
+N_ROWS = 64
+OTHER = -1   # a unit take_frames leaves to pymavlink
+NO_STOP = -2
+
+
+@njit
+def pack_sensor_frame(buf, pay, seq, sysid, compid, time_usec, v, fields_updated, sensor_id):
+    """HIL_SENSOR (``v``: its N_SENSOR_FLOATS floats, saturated at ±FLT_MAX as
+    :func:`finite_f32`) as a MAVLink 2 frame into ``buf``; returns its length."""
+    pu32, pf = pay.view(np.uint32), pay.view(np.float32)
+    pu32[0] = time_usec & 0xFFFFFFFF
+    pu32[1] = (time_usec >> 32) & 0xFFFFFFFF
+    for k in range(N_SENSOR_FLOATS):
+        pf[2 + k] = f32(v[k])    # from byte 8
+    pu32[15] = fields_updated & 0xFFFFFFFF   # byte 60
+    pay[64] = sensor_id & 0xFF               # the extension field
+    _payload_into(buf, pay, HIL_SENSOR_LEN)
+    return finish_frame(buf, HIL_SENSOR_ID, HIL_SENSOR_LEN, HIL_SENSOR_CRC, seq, sysid, compid)
+
+
+@njit
+def parse_sensor_frame(buf, n, pay, h, v, ints):
+    """A HIL_SENSOR frame (:func:`check_frame`) -> its header ``h``, floats ``v`` and
+    ``ints[0]`` fields_updated, ``ints[1]`` id; False for anything else."""
+    if not check_frame(buf, n, HIL_SENSOR_ID, HIL_SENSOR_LEN, HIL_SENSOR_CRC, pay, h):
+        return False
+    pf = pay.view(np.float32)
+    for k in range(N_SENSOR_FLOATS):
+        v[k] = pf[2 + k]
+    ints[0] = get_uint(pay, 60, 4)
+    ints[1] = pay[64]
+    return True
+
+
+# HIL_GPS's integer fields after time_usec: (GP_ index, byte offset, bytes, signed), wire order
+_GPS_LAYOUT = ((GP_LAT, 8, 4, True), (GP_LON, 12, 4, True), (GP_ALT, 16, 4, True),
+               (GP_EPH, 20, 2, False), (GP_EPV, 22, 2, False), (GP_VEL, 24, 2, False),
+               (GP_VN, 26, 2, True), (GP_VE, 28, 2, True), (GP_VD, 30, 2, True),
+               (GP_COG, 32, 2, False), (GP_FIX, 34, 1, False), (GP_SATS, 35, 1, False),
+               (GP_ID, 36, 1, False), (GP_YAW, 37, 2, False))
+
+
+@njit
+def pack_gps_frame(buf, pay, seq, sysid, compid, time_usec, g):
+    """HIL_GPS (``g``: its N_GPS_FIELDS integers, GP_*, each in its field's range) as a
+    MAVLink 2 frame into ``buf``; returns its length."""
+    put_int(pay, 0, time_usec, 8)
+    for idx, off, nb, _signed in _GPS_LAYOUT:
+        put_int(pay, off, g[idx], nb)
+    _payload_into(buf, pay, HIL_GPS_LEN)
+    return finish_frame(buf, HIL_GPS_ID, HIL_GPS_LEN, HIL_GPS_CRC, seq, sysid, compid)
+
+
+@njit
+def parse_gps_frame(buf, n, pay, h, g):
+    """A HIL_GPS frame -> its header ``h`` and fields ``g`` (GP_*); False for anything else."""
+    if not check_frame(buf, n, HIL_GPS_ID, HIL_GPS_LEN, HIL_GPS_CRC, pay, h):
+        return False
+    for idx, off, nb, signed in _GPS_LAYOUT:
+        v = get_uint(pay, off, nb)
+        if signed and v >= np.int64(1) << (8 * nb - 1):
+            v -= np.int64(1) << (8 * nb)
+        g[idx] = v
+    return True
+
+
+@njit
+def stream_unit(buf, pos, end):
+    """The length of the unit at ``buf[pos:end]`` as pymavlink's parser consumes a stream: a
+    MAVLink 2 frame (its length from the header, a signature's 13 bytes with incompat flag 1),
+    a MAVLink 1 frame, or one byte that starts neither (garbage); 0 if it is not all there."""
+    if end <= pos:
+        return 0
+    b = buf[pos]
+    if b != MAV_STX2 and b != MAV_STX1:
+        return 1
+    if end - pos < 3:
+        return 0
+    n = np.int64(buf[pos + 1]) + (MAV_HEADER_LEN + 2 if b == MAV_STX2 else 8)
+    if b == MAV_STX2 and buf[pos + 2] & 1:
+        n += MAV_SIGNATURE_LEN
+    return n if pos + n <= end else 0
+
+
+@njit
+def take_frames(buf, pos, end, one, pay, h, kinds, vals, ints, block, tap, keep, link, sim_ns,
+                wall_ns, stop_id):
+    """The whole frames at the head of the stream ``buf[pos:end]``, while they are unsigned
+    frames of HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION or HIL_ACTUATOR_CONTROLS with a good
+    CRC: each parsed into row r (``kinds[r]`` its message id, ``vals[r]`` its floats,
+    ``ints[r]`` R_* then its integers), counted and (``keep``) recorded on ``link`` rx
+    (``one``: a frame's scratch of MAV_MAX_FRAME + 13 bytes). Stops after a unit that is none of
+    them (its row: ``kinds`` OTHER, ``ints[r, 0]`` its offset, ``ints[r, 1]`` its length: the
+    shell's general path reads it), after a frame of message ``stop_id`` (NO_STOP: none; the
+    vehicle stops at the answer it waits for), before a unit not all there yet, or with the
+    rows full. Returns (rows, the offset after the last unit taken)."""
+    r = 0
+    while r < kinds.shape[0]:
+        n = stream_unit(buf, pos, end)
+        if n == 0:
+            break
+        kind = OTHER
+        if n >= MAV_HEADER_LEN + 3 and buf[pos] == MAV_STX2 and buf[pos + 2] == 0:
+            for k in range(n):
+                one[k] = buf[pos + k]
+            msgid = get_uint(one, 7, 3)
+            row_i, row_v = ints[r], vals[r]
+            if msgid == HIL_SENSOR_ID:
+                if parse_sensor_frame(one, n, pay, h, row_v, row_i[R_FIELDS:]):
+                    kind = msgid
+            elif msgid == HIL_GPS_ID:
+                if parse_gps_frame(one, n, pay, h, row_i[R_FIELDS:]):
+                    kind = msgid
+            elif msgid == HIL_STATE_QUATERNION_ID:
+                if parse_state_frame(one, n, pay, h, row_v, row_i[R_FIELDS:]):
+                    kind = msgid
+            elif msgid == HIL_ACTUATOR_CONTROLS_ID:
+                if parse_controls_frame(one, n, pay, h, row_v):
+                    row_i[R_FIELDS] = h[H_MODE]
+                    row_i[R_FIELDS + 1] = h[H_FLAGS_LO] | (h[H_FLAGS_HI] << 32)
+                    kind = msgid
+            if kind != OTHER:
+                row_i[R_TIME] = h[H_TIME_LO] | (h[H_TIME_HI] << 32)
+                row_i[R_SYS] = h[H_SYS]
+                row_i[R_COMP] = h[H_COMP]
+                frame_into(block, tap, keep, link, 1, sim_ns, wall_ns, one, n)
+        kinds[r] = kind
+        if kind == OTHER:
+            ints[r, 0] = pos
+            ints[r, 1] = n
+        pos += n
+        r += 1
+        if kind == OTHER or kind == stop_id:
+            break
+    return r, pos

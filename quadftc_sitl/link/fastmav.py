@@ -134,3 +134,80 @@ def decode_sim(data: bytes):
         return None
     codec = SIM_CODECS.get(data[7] | (data[8] << 8) | (data[9] << 16))
     return None if codec is None else codec.decode(data)
+
+
+# -- PX4's simulator link over TCP: the frames core.wire.take_frames read from the stream ------
+class StreamMessage:
+    """A frame ``core.wire.take_frames`` read, as the handlers read a pymavlink message: the
+    fields by name, ``get_type``, ``get_msgId``, the sender's ids. Only what the simulator
+    link's handlers use (they take pymavlink's own messages from the general path alike)."""
+
+    __slots__ = ("_src",)
+    NAME = ""
+    MSGID = -1
+
+    def get_type(self) -> str:
+        return self.NAME
+
+    def get_msgId(self) -> int:
+        return self.MSGID
+
+    def get_srcSystem(self) -> int:
+        return self._src[0]
+
+    def get_srcComponent(self) -> int:
+        return self._src[1]
+
+
+class HilSensor(StreamMessage):
+    __slots__ = ("time_usec", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag",
+                 "zmag", "abs_pressure", "diff_pressure", "pressure_alt", "temperature",
+                 "fields_updated", "id")
+    NAME, MSGID = "HIL_SENSOR", wire.HIL_SENSOR_ID
+
+    def __init__(self, tu, src, v, i):
+        self.time_usec, self._src = tu, src
+        (self.xacc, self.yacc, self.zacc, self.xgyro, self.ygyro, self.zgyro, self.xmag,
+         self.ymag, self.zmag, self.abs_pressure, self.diff_pressure, self.pressure_alt,
+         self.temperature) = v[:wire.N_SENSOR_FLOATS]
+        self.fields_updated, self.id = i[0], i[1]
+
+
+class HilGps(StreamMessage):
+    __slots__ = ("time_usec", "fix_type", "lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve",
+                 "vd", "cog", "satellites_visible", "id", "yaw")
+    NAME, MSGID = "HIL_GPS", wire.HIL_GPS_ID
+
+    def __init__(self, tu, src, v, i):
+        self.time_usec, self._src = tu, src
+        (self.fix_type, self.lat, self.lon, self.alt, self.eph, self.epv, self.vel, self.vn,
+         self.ve, self.vd, self.cog, self.satellites_visible, self.id,
+         self.yaw) = i[:wire.N_GPS_FIELDS]
+
+
+class HilStateQuaternion(StreamMessage):
+    __slots__ = ("time_usec", "attitude_quaternion", "rollspeed", "pitchspeed", "yawspeed",
+                 "lat", "lon", "alt", "vx", "vy", "vz", "ind_airspeed", "true_airspeed", "xacc",
+                 "yacc", "zacc")
+    NAME, MSGID = "HIL_STATE_QUATERNION", wire.HIL_STATE_QUATERNION_ID
+
+    def __init__(self, tu, src, v, i):
+        self.time_usec, self._src = tu, src
+        self.attitude_quaternion = v[0:4]
+        self.rollspeed, self.pitchspeed, self.yawspeed = v[4:7]
+        (self.lat, self.lon, self.alt, self.vx, self.vy, self.vz, self.zacc, self.xacc,
+         self.yacc, self.ind_airspeed, self.true_airspeed) = i[:wire.N_INTS]
+
+
+class HilActuatorControls(StreamMessage):
+    __slots__ = ("time_usec", "controls", "mode", "flags")
+    NAME, MSGID = "HIL_ACTUATOR_CONTROLS", wire.HIL_ACTUATOR_CONTROLS_ID
+
+    def __init__(self, tu, src, v, i):
+        self.time_usec, self._src = tu, src
+        self.controls = v[:16]
+        self.mode, self.flags = i[0], i[1] & _U64
+
+
+STREAM_MESSAGES = {c.MSGID: c for c in (HilSensor, HilGps, HilStateQuaternion,
+                                         HilActuatorControls)}

@@ -89,6 +89,8 @@ SYSID, COMPID = 1, 1                    # PX4's defaults (MAV_SYS_ID, MAV_COMP_I
 MODE = M.MAV_MODE_FLAG_SAFETY_ARMED | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 DISARMED = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 FLAGS = M.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+HIL_ACTUATOR_CONTROLS = M.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+NO_CONTROLS = (0.0,) * 16
 ABS_PRESSURE, PRESSURE_ALT = 1 << 9, 1 << 11     # HIL_SENSOR_UPDATED_FLAGS
 GPS_FIX_3D = 3
 CLIMB_TAU_S = 0.1   # low-pass of the barometer's differentiated altitude (no GPS, no truth)
@@ -377,8 +379,8 @@ class Px4Autopilot(NodeBase):
         self.estimate(m)
         if not self.preflight(m):
             self.disarmed_frames += 1
-            self.ep.send(M.MAVLink_hil_actuator_controls_message(
-                m.time_usec, [0.0] * 16, DISARMED, FLAGS), m.time_usec * 1000)
+            self.ep.send_fields(HIL_ACTUATOR_CONTROLS, (m.time_usec, NO_CONTROLS, DISARMED, FLAGS),
+                                m.time_usec * 1000)
             return
         self.frame_ns = m.time_usec * 1000
         try:
@@ -400,8 +402,9 @@ class Px4Autopilot(NodeBase):
             if self.held <= 3:
                 self.log(f"frame at t={m.time_usec * 1e-6:.3f}s: {e}; last command held")
             obs = None
-        self.ep.send(M.MAVLink_hil_actuator_controls_message(m.time_usec, self.last_controls,
-                                                             MODE, FLAGS), m.time_usec * 1000)
+        # (Endpoint.send_fields: framed by core.wire's compiled HIL_ACTUATOR_CONTROLS)
+        self.ep.send_fields(HIL_ACTUATOR_CONTROLS, (m.time_usec, self.last_controls, MODE, FLAGS),
+                            m.time_usec * 1000)
         if self.recording and obs is not None:
             v = self.vehicle
             self.record_row(m.time_usec, obs, decode_motors(self.last_controls, v.u_min,

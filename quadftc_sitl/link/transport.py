@@ -27,11 +27,13 @@ from pymavlink.dialects.v20 import common as mavlink
 # numpy, the compiled core's frames and the record writer: loaded with the first Tap or Endpoint
 # (:func:`_load`), so that a reader of connection strings (``quadftc replay``) loads no numba
 np = wire = None
-FAST = SIM_CODECS = decode_sim = _frame_into = _record_into = None
+FAST = SIM_CODECS = decode_sim = _frame_into = _record_into = STREAM_MESSAGES = None
+_take_frames = None
 
 
 def _load() -> None:
-    global np, wire, FAST, SIM_CODECS, decode_sim, _frame_into, _record_into
+    global np, wire, FAST, SIM_CODECS, decode_sim, _frame_into, _record_into, STREAM_MESSAGES
+    global _take_frames
     if wire is not None:
         return
     import numpy
@@ -40,10 +42,17 @@ def _load() -> None:
     from . import fastmav
     np, wire = numpy, core_wire
     FAST, SIM_CODECS, decode_sim = fastmav.FAST, fastmav.SIM_CODECS, fastmav.decode_sim
+    STREAM_MESSAGES = fastmav.STREAM_MESSAGES
     _frame_into = Fast(wire.frame_into, lambda: (np.zeros(64, np.uint8), _tap_state(), True,
                                                  0, 0, 0, 0, np.zeros(1, np.uint8), 0))
     _record_into = Fast(wire.record_into, lambda: (np.zeros(64, np.uint8), _tap_state(), 0, 0,
                                                    0, 0, 0, np.zeros(1, np.uint8), 0))
+    _take_frames = Fast(wire.take_frames, lambda: (
+        np.zeros(64, np.uint8), 0, 0, np.zeros(wire.MAV_MAX_FRAME + wire.MAV_SIGNATURE_LEN,
+                                               np.uint8),
+        np.zeros(256, np.uint8), np.zeros(wire.N_HDR, np.int64), np.zeros(1, np.int64),
+        np.zeros((1, wire.N_ROW_FLOATS)), np.zeros((1, wire.N_ROW_INTS), np.int64),
+        np.zeros(64, np.uint8), _tap_state(), True, 0, 0, 0, 0))
 
 # -- recording stream records ----------------------------------------------------------------
 # header: kind u8, link u8, direction u8, pad, sim_ns i64, wall_ns i64, payload length u32
@@ -325,11 +334,16 @@ class Endpoint:
         return self.listener.fileno()
 
     # -- sending ----------------------------------------------------------------------------
-    def send(self, msg, sim_ns: int) -> bytes | None:
-        """Pack ``msg`` (a pymavlink message object) with this link's ids and sequence, send it."""
+    def pack(self, msg) -> bytes:
+        """``msg`` (a pymavlink message object) framed with this link's ids and sequence."""
         mav = self.mav
         buf = msg.pack(mav)
         mav.seq = (mav.seq + 1) & 255
+        return buf
+
+    def send(self, msg, sim_ns: int) -> bytes | None:
+        """Pack ``msg`` (a pymavlink message object) with this link's ids and sequence, send it."""
+        buf = self.pack(msg)
         self.send_bytes(buf, sim_ns)
         return buf
 
@@ -339,26 +353,41 @@ class Endpoint:
         sensor frame is HIL_SENSOR with HIL_GPS / HIL_STATE_QUATERNION beside it)."""
         if not self.stream:
             return all([self.send(m, sim_ns) is not None for m in msgs])
-        mav = self.mav
-        bufs = []
-        for m in msgs:
-            bufs.append(m.pack(mav))
-            mav.seq = (mav.seq + 1) & 255
-        if self.sock is None:
+        return self.send_frames([self.pack(m) for m in msgs], sim_ns)
+
+    def send_frames(self, bufs: list[bytes], sim_ns: int) -> bool:
+        """Frames already packed, on a TCP link in one send, each recorded once it went."""
+        if not self.stream:
+            return all([self.send_bytes(b, sim_ns) for b in bufs])
+        if not self.stream_send(b"".join(bufs)):
+            return False
+        for b in bufs:
+            self.tap.frame(self.link, TX, sim_ns, b)
+        return True
+
+    def stream_send(self, data) -> bool:
+        """All of ``data`` onto the TCP connection: a plain send first (a sensor frame fits a
+        socket buffer that is not full), blocking for the rest if any; False (counted, the
+        connection dropped if the peer has gone) if it could not."""
+        sock = self.sock
+        if sock is None:
             return False
         try:
-            self.sock.setblocking(True)
             try:
-                self.sock.sendall(b"".join(bufs))
-            finally:
-                self.sock.setblocking(False)
+                sent = sock.send(data)
+            except (BlockingIOError, InterruptedError):
+                sent = 0
+            if sent < len(data):
+                sock.setblocking(True)
+                try:
+                    sock.sendall(memoryview(data)[sent:])
+                finally:
+                    sock.setblocking(False)
         except OSError as e:
             self.send_errors += 1
             if e.errno in (errno.EPIPE, errno.ECONNRESET):
                 self._drop_tcp()
             return False
-        for b in bufs:
-            self.tap.frame(self.link, TX, sim_ns, b)
         return True
 
     def send_fields(self, msgid: int, args, sim_ns: int) -> bytes | None:
@@ -375,25 +404,19 @@ class Endpoint:
         return buf
 
     def send_bytes(self, buf: bytes, sim_ns: int) -> bool:
+        if self.stream:
+            if not self.stream_send(buf):
+                return False
+            self.tap.frame(self.link, TX, sim_ns, buf)
+            return True
+        if self.peer is None:
+            return False   # udpin before anyone talked to us: nowhere to send
         try:
-            if self.stream:
-                if self.sock is None:
-                    return False
-                self.sock.setblocking(True)
-                try:
-                    self.sock.sendall(buf)
-                finally:
-                    self.sock.setblocking(False)
-            else:
-                if self.peer is None:
-                    return False   # udpin before anyone talked to us: nowhere to send
-                if self.send_hook is not None:   # fan-out to peers / impairment (link/guard.py)
-                    return self.send_hook(buf, sim_ns)
-                self.sock.sendto(buf, self.peer)
-        except OSError as e:
+            if self.send_hook is not None:   # fan-out to peers / impairment (link/guard.py)
+                return self.send_hook(buf, sim_ns)
+            self.sock.sendto(buf, self.peer)
+        except OSError:
             self.send_errors += 1
-            if self.stream and e.errno in (errno.EPIPE, errno.ECONNRESET):
-                self._drop_tcp()
             return False
         self.tap.frame(self.link, TX, sim_ns, buf)
         return True
@@ -414,6 +437,9 @@ class Endpoint:
         """Block up to ``timeout`` s until something can be read."""
         if timeout <= 0:
             return True
+        r = self._reader
+        if r is not None and r.end > r.start and r.ready():
+            return True   # whole frames read already, not yet taken
         if self.spin_s > 0:
             end = time.perf_counter() + min(self.spin_s, timeout)
             fd = [self.fileno()]
@@ -440,6 +466,10 @@ class Endpoint:
             self._tcp_setup()
         if self.sock is None:
             return []
+        if self.stream:
+            reader = self.stream_reader()
+            if reader is not None:
+                return self._recv_stream(reader, sim_ns)
         out: list = []
         mav = self.mav
         tap = self.tap
@@ -514,6 +544,41 @@ class Endpoint:
                 out.append(m)
         return out
 
+    # -- a TCP link's byte stream (PX4's simulator link) ------------------------------------
+    _reader = None
+
+    def stream_reader(self) -> "StreamReader | None":
+        """The compiled reader of this TCP link's stream (:class:`StreamReader`), or None where
+        pymavlink reads it all: a signing link (HMAC: pymavlink's), a tap that must see each
+        frame itself, ``QUADFTC_SIM_CODEC=pymavlink``."""
+        if self._reader is None:
+            _load()
+            if not (FAST and self.tap.fast and self.mav.signing.secret_key is None):
+                return None
+            self._reader = StreamReader()
+        return self._reader
+
+    def _recv_stream(self, reader: "StreamReader", sim_ns: int) -> list:
+        out: list = []
+        for _ in range(64):
+            try:
+                n = self.sock.recv_into(reader.space())
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if not n:
+                self._drop_tcp()
+                break
+            reader.end += n
+            self.last_rx = time.monotonic()
+            msgs = reader.messages(self, sim_ns)
+            if self.guard is not None:
+                out.extend(self.guard.accept(self, msgs, None))
+                continue
+            out.extend(m for m in msgs if m.get_msgId() >= 0)
+        return out
+
     def _drop_tcp(self) -> None:
         try:
             self.sock.close()
@@ -521,6 +586,8 @@ class Endpoint:
             pass
         self.sock = None
         _reset_parser(self.mav)
+        if self._reader is not None:
+            self._reader.clear()   # a new connection starts a new stream
 
     def close(self) -> None:
         if self.impair is not None:
@@ -531,6 +598,100 @@ class Endpoint:
                     s.close()
                 except OSError:
                     pass
+
+
+class StreamReader:
+    """A TCP link's received bytes and the compiled reading of them (``core.wire.take_frames``):
+    the simulator link's four messages become :class:`~.fastmav.StreamMessage` objects,
+    recorded from the compiled call; any other unit (another message, MAVLink 1, a signed or
+    bad frame, garbage) goes to pymavlink's parser as the very bytes pymavlink would have cut
+    there, in stream order, and is recorded as :meth:`Endpoint.recv` always did. A frame split
+    across reads waits here for its rest."""
+
+    def __init__(self) -> None:
+        self.buf = np.zeros(1 << 17, np.uint8)
+        self.view = memoryview(self.buf)
+        self.start = self.end = 0
+        self.one = np.zeros(wire.MAV_MAX_FRAME + wire.MAV_SIGNATURE_LEN, np.uint8)
+        self.pay, self.h = np.zeros(256, np.uint8), np.zeros(wire.N_HDR, np.int64)
+        self.kinds = np.zeros(wire.N_ROWS, np.int64)
+        self.vals = np.zeros((wire.N_ROWS, wire.N_ROW_FLOATS))
+        self.ints = np.zeros((wire.N_ROWS, wire.N_ROW_INTS), np.int64)
+
+    def clear(self) -> None:
+        self.start = self.end = 0
+
+    def space(self) -> memoryview:
+        """Where the next read goes (the unread rest moved to the front first when the room
+        behind it is short: at most one partial frame is ever left unread)."""
+        if self.end > self.buf.shape[0] - 65536:
+            n = self.end - self.start
+            self.buf[:n] = self.buf[self.start:self.end].copy()
+            self.start, self.end = 0, n
+        return self.view[self.end:]
+
+    def ready(self) -> bool:
+        """A whole unit is here, unread (``Endpoint.wait`` does not block then)."""
+        n = self.end - self.start
+        if n <= 0:
+            return False
+        b = int(self.buf[self.start])
+        if b != wire.MAV_STX2 and b != wire.MAV_STX1:
+            return True
+        if n < 3:
+            return False
+        k = int(self.buf[self.start + 1]) + (wire.MAV_HEADER_LEN + 2 if b == wire.MAV_STX2
+                                             else 8)
+        if b == wire.MAV_STX2 and int(self.buf[self.start + 2]) & 1:
+            k += wire.MAV_SIGNATURE_LEN
+        return k <= n
+
+    def take(self, tap: "Tap", link: int, sim_ns: int, stop_id: int = -2) -> int:
+        """The rows of the whole frames at the head (``core.wire.take_frames``); 0: none."""
+        if tap.st[wire.T_POS] >= FLUSH_BYTES:
+            tap.flush()   # room for the rows' records
+        rows, pos = _take_frames(self.buf, self.start, self.end, self.one, self.pay, self.h,
+                                 self.kinds, self.vals, self.ints, tap.block, tap.st, tap.keep,
+                                 link, sim_ns, time.time_ns(), stop_id)
+        self.start = pos
+        if self.start == self.end:
+            self.start = self.end = 0
+        return rows
+
+    def messages(self, ep: "Endpoint", sim_ns: int) -> list:
+        """Every whole unit read so far, as messages (pymavlink's ``MAVLink_bad_data`` for
+        garbage, as its parser gives it)."""
+        out: list = []
+        while True:
+            rows = self.take(ep.tap, ep.link, sim_ns)
+            if not rows:
+                return out
+            self.row_messages(ep, sim_ns, rows, out)
+
+    def row_messages(self, ep: "Endpoint", sim_ns: int, rows: int, out: list) -> None:
+        """The ``rows`` last taken as messages, onto ``out``."""
+        tap = ep.tap
+        kinds = self.kinds[:rows].tolist()
+        for r, k in enumerate(kinds):
+            iv = self.ints[r].tolist()
+            if k == wire.OTHER:   # the very bytes pymavlink's parser would have cut here
+                data = self.buf[iv[0]:iv[0] + iv[1]].tobytes()
+                try:
+                    msgs = ep.mav.parse_buffer(data) or []
+                except Exception:
+                    msgs = []
+                if ep.mav.buf_len():
+                    _reset_parser(ep.mav)
+                for m in msgs:
+                    if m.get_msgId() >= 0:
+                        tap.frame(ep.link, RX, sim_ns, bytes(m.get_msgbuf()))
+                out.extend(msgs)
+            else:
+                out.append(STREAM_MESSAGES[k](iv[0] & _U64, (iv[1], iv[2]),
+                                              self.vals[r].tolist(), iv[3:]))
+
+
+_U64 = (1 << 64) - 1
 
 
 # -- small helpers -------------------------------------------------------------------------

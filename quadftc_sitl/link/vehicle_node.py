@@ -444,7 +444,7 @@ class VehicleNode(NodeBase):
         mono = time.monotonic
         deadline = mono() + self.timeout_s
         controls = None
-        fast = None if self.px4 else link.fast   # (simlink.HalfSteps)
+        fast = link.fast   # (simlink.HalfSteps, px4link.FastFrames)
         while controls is None:
             now = mono()
             if now >= self.next_hk:
