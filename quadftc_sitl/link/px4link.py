@@ -126,7 +126,7 @@ class Px4SimLink:
             out.append(M.MAVLink_hil_state_quaternion_message(
                 *vehicle_observation(plant).fields()))
         # GPS and ground truth first: the sensor frame is what the autopilot answers
-        self.last_frame = [m.pack(self.ep.mav) for m in out[1:] + out[:1]]
+        self.last_frame = [self.ep.pack(m) for m in out[1:] + out[:1]]
         self._send_frame(t_us)
 
     def _send_frame(self, t_us: int) -> None:
