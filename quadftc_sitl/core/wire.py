@@ -857,3 +857,13 @@ def take_frames(buf, pos, end, one, pay, h, kinds, vals, ints, block, tap, keep,
         if kind == OTHER or kind == stop_id:
             break
     return r, pos
+
+
+@njit
+def controls_frame_into(tx, pay, seq, sysid, compid, time_usec, controls, mode, flags, block,
+                        tap, keep, link, sim_ns, wall_ns):
+    """The PX4 autopilot's answer in one call: HIL_ACTUATOR_CONTROLS framed into ``tx``
+    (:func:`pack_controls_frame`), counted and (``keep``) recorded on ``link`` tx; its length."""
+    n = pack_controls_frame(tx, pay, seq, sysid, compid, time_usec, controls, mode, flags)
+    frame_into(block, tap, keep, link, 0, sim_ns, wall_ns, tx, n)
+    return n

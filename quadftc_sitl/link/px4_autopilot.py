@@ -71,17 +71,20 @@ import struct
 import sys
 import time
 
+import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..controllers import estimator as est
 from ..core import sensors as sn
+from ..core import wire
+from ..core.jit import entry
 from ..sim import build_controller
 from ..core.wire import (Observation, decode_motors, encode_motors, euler_rates,
                          quaternion_to_euler)
 from ..scenario import load_scenario, resolve_scenario
 from ..logrow import row_schema
 from .node import NodeBase, exit_now, run_loop
-from .transport import (K_HELLO, K_ROW, K_ROWSCHEMA, Endpoint, ParentWatch, Tap,
+from .transport import (FLUSH_BYTES, K_HELLO, K_ROW, K_ROWSCHEMA, TX, Endpoint, ParentWatch, Tap,
                         parse_url, statustext_messages, tap_from_fd)
 
 M = mavlink
@@ -166,11 +169,13 @@ class Px4Autopilot(NodeBase):
         self.gps_t = None
         self.a_ned = (0.0, 0.0, 0.0)
         self.truth = None
+        self.truth_att = None
         self.frame_est = None        # the filter's state after this frame's update
         self.speed_map = self.vehicle.command_map == "speed"
         self.last_controls = encode_motors((self.vehicle.hover_u,) * len(self.vehicle.motors),
                                            self.vehicle.u_min, self.vehicle.u_max, self.speed_map)
         self.frames = self.steps = self.held = self.disarmed_frames = self.connections = 0
+        self.out = AnswerBuffers(self.tap)
         self.next_hb = 0.0
 
     def log(self, text: str) -> None:
@@ -238,9 +243,10 @@ class Px4Autopilot(NodeBase):
 
     def on_truth(self, m) -> None:
         q = m.attitude_quaternion
-        if not (all(math.isfinite(x) for x in q) and any(q)):
+        if not (all(map(math.isfinite, q)) and any(q)):
             return   # not a usable attitude: no ground truth in this message
         self.truth = m
+        self.truth_att = None   # (truth_attitude)
         self.climb_of["truth"] = -m.vz / 100.0
         self._alt_sample("truth", m.alt / 1000.0)
 
@@ -279,7 +285,8 @@ class Px4Autopilot(NodeBase):
         self.on_baro(m)
         if acc is None or gyro is None:
             return
-        if not all(math.isfinite(x) for x in (*gyro, *acc, *(mag or ()))):
+        if not (all(map(math.isfinite, gyro)) and all(map(math.isfinite, acc))
+                and (mag is None or all(map(math.isfinite, mag)))):
             return
         # the filter integrates Euler-angle rates: a rigid body's gyro reads body rates
         prop = euler_rates(self.filter.s[est.F_ROLL], self.filter.s[est.F_PITCH], *gyro) \
@@ -343,14 +350,12 @@ class Px4Autopilot(NodeBase):
         if m.fields_updated & sn.GYRO_BITS != sn.GYRO_BITS:
             raise ValueError("a frame without gyro")
         gyro = (m.xgyro, m.ygyro, m.zgyro)
-        if not all(math.isfinite(x) for x in gyro):
+        if not all(map(math.isfinite, gyro)):
             raise ValueError("non-finite gyro")
         src = self.alt_from
         altitude = self.z0 + self.alt[src] - self.alt0[src]
         if self.state_source == "truth":
-            h = self.truth
-            r, p, y = quaternion_to_euler(h.attitude_quaternion)
-            att = (r, -p, -y)
+            att = self.truth_attitude()
         else:
             f = self.frame_est
             if f is None:
@@ -358,6 +363,14 @@ class Px4Autopilot(NodeBase):
             att = (f.roll, -f.pitch, -f.yaw)
         return Observation(t, att, self.law_rates(att[0], att[1], gyro[0], -gyro[1], -gyro[2]),
                            altitude, self.climb())
+
+    def truth_attitude(self) -> tuple[float, float, float]:
+        """The ground truth's attitude (paper frame), once per HIL_STATE_QUATERNION (the law's
+        observation and the row both read it); ValueError for an unusable quaternion."""
+        if self.truth_att is None:
+            r, p, y = quaternion_to_euler(self.truth.attitude_quaternion)
+            self.truth_att = (r, -p, -y)
+        return self.truth_att
 
     def law_rates(self, phi, theta, p, q, r) -> tuple[float, float, float]:
         """Body rates (FLU) -> what the law takes: the paper's Euler-angle rates for the
@@ -379,8 +392,7 @@ class Px4Autopilot(NodeBase):
         self.estimate(m)
         if not self.preflight(m):
             self.disarmed_frames += 1
-            self.ep.send_fields(HIL_ACTUATOR_CONTROLS, (m.time_usec, NO_CONTROLS, DISARMED, FLAGS),
-                                m.time_usec * 1000)
+            self.answer(m.time_usec, NO_CONTROLS, DISARMED)
             return
         self.frame_ns = m.time_usec * 1000
         try:
@@ -393,7 +405,7 @@ class Px4Autopilot(NodeBase):
                                          obs.altitude_m, obs.climb_m_s,
                                          self.fc.reference.altitude_m,
                                          (st.thrust, *st.torques), controls)   # FRD -> FLU
-            if not all(math.isfinite(c) for c in controls):
+            if not all(map(math.isfinite, controls)):
                 raise ValueError("non-finite command")
             self.last_controls = controls
             self.steps += 1
@@ -402,13 +414,32 @@ class Px4Autopilot(NodeBase):
             if self.held <= 3:
                 self.log(f"frame at t={m.time_usec * 1e-6:.3f}s: {e}; last command held")
             obs = None
-        # (Endpoint.send_fields: framed by core.wire's compiled HIL_ACTUATOR_CONTROLS)
-        self.ep.send_fields(HIL_ACTUATOR_CONTROLS, (m.time_usec, self.last_controls, MODE, FLAGS),
-                            m.time_usec * 1000)
+        self.answer(m.time_usec, self.last_controls, MODE)
         if self.recording and obs is not None:
             v = self.vehicle
             self.record_row(m.time_usec, obs, decode_motors(self.last_controls, v.u_min,
                                                             v.u_max, speed=self.speed_map))
+
+    def answer(self, time_usec: int, controls, mode: int) -> None:
+        """The frame's HIL_ACTUATOR_CONTROLS out: framed, counted and recorded in one compiled
+        call (``core.wire.controls_frame_into``) where the link reads its stream compiled too,
+        else by pymavlink's path (``Endpoint.send_fields``)."""
+        ep = self.ep
+        ns = time_usec * 1000
+        if ep.stream_reader() is None or time_usec >> 63:
+            ep.send_fields(HIL_ACTUATOR_CONTROLS, (time_usec, controls, mode, FLAGS), ns)
+            return
+        tap, mav, out = ep.tap, ep.mav, self.out
+        st = tap.st
+        if st[wire.T_POS] >= FLUSH_BYTES:
+            tap.flush()
+        pos = int(st[wire.T_POS])
+        out.c[:] = controls
+        n = out.frame(out.tx, out.pay, mav.seq, mav.srcSystem, mav.srcComponent, time_usec,
+                      out.c, mode, FLAGS, tap.block, st, tap.keep, ep.link, ns, time.time_ns())
+        mav.seq = (mav.seq + 1) & 255
+        if not ep.stream_send(out.txv[:n]):   # not sent: not recorded (Endpoint.send_bytes)
+            tap.cut(pos, int(st[wire.T_POS]), ep.link, TX)
 
     def record_row(self, time_usec: int, obs: Observation, u) -> None:
         """The step's row (after the answer went out): the true attitude from this frame's
@@ -416,8 +447,7 @@ class Px4Autopilot(NodeBase):
         h = self.truth
         if h is None or h.time_usec != time_usec:
             return   # no truth for this frame (a foreign simulator): no row
-        r, p, y = quaternion_to_euler(h.attitude_quaternion)
-        att = (r, -p, -y)
+        att = self.truth_attitude()
         st = self.fc.last
         ref = st.reference
         err = [att[0] - ref[0], att[1] - ref[1], est.wrap(att[2] - ref[2])]   # as flight.py
@@ -478,6 +508,17 @@ class Px4Autopilot(NodeBase):
                 "sensors": sorted(self.seen), "connections": self.connections,
                 "handler_errors": self.handler_errors, "counts": self.tap.counts_by_name(),
                 "gains": dict(self.fc.law.gains)}
+
+
+class AnswerBuffers:
+    """The answer's buffers, made once, and its compiled entry point."""
+
+    def __init__(self, tap: Tap) -> None:
+        self.tx, self.pay = np.zeros(wire.MAV_MAX_FRAME, np.uint8), np.zeros(256, np.uint8)
+        self.txv = memoryview(self.tx)
+        self.c = np.zeros(wire.N_CONTROLS)
+        self.frame = entry(wire.controls_frame_into, self.tx, self.pay, 0, 0, 0, 0, self.c, 0, 0,
+                           tap.block, tap.st, True, 0, 0, 0)
 
 
 def main(args) -> int:

@@ -561,8 +561,9 @@ class Endpoint:
     def _recv_stream(self, reader: "StreamReader", sim_ns: int) -> list:
         out: list = []
         for _ in range(64):
+            space = reader.space()
             try:
-                n = self.sock.recv_into(reader.space())
+                n = self.sock.recv_into(space)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
@@ -575,8 +576,10 @@ class Endpoint:
             msgs = reader.messages(self, sim_ns)
             if self.guard is not None:
                 out.extend(self.guard.accept(self, msgs, None))
-                continue
-            out.extend(m for m in msgs if m.get_msgId() >= 0)
+            else:
+                out.extend(m for m in msgs if m.get_msgId() >= 0)
+            if n < len(space):
+                break   # all there was (what comes later wakes the next wait)
         return out
 
     def _drop_tcp(self) -> None:
