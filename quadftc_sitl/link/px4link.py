@@ -261,19 +261,8 @@ class FastFrames:
         for _ in range(64):
             rows = reader.take(tap, ep.link, sim_ns, HIL_ACTUATOR_CONTROLS)
             if not rows:
-                if out or ep.sock is None:
+                if out or ep.sock is None or not ep.stream_read(reader):
                     break
-                try:
-                    n = ep.sock.recv_into(reader.space())
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    break
-                if not n:
-                    ep._drop_tcp()
-                    break
-                reader.end += n
-                ep.last_rx = time.monotonic()
                 continue
             if rows == 1 and not out and reader.kinds[0] == HIL_ACTUATOR_CONTROLS and \
                     int(reader.ints[0, wire.R_TIME]) & _U64 >= awaited_us:
@@ -284,6 +273,5 @@ class FastFrames:
                 return True
             msgs: list = []
             reader.row_messages(ep, sim_ns, rows, msgs)
-            out.extend(ep.guard.accept(ep, msgs, None) if ep.guard is not None else
-                       [m for m in msgs if m.get_msgId() >= 0])
+            out.extend(ep.accepted(msgs))
         return out

@@ -558,27 +558,37 @@ class Endpoint:
             self._reader = StreamReader()
         return self._reader
 
+    def stream_read(self, reader: "StreamReader") -> bool:
+        """One read of the TCP connection into ``reader``; False if nothing came (nothing
+        there, or the connection gone: then dropped). Afterwards ``reader.drained`` says
+        whether the read took all there was."""
+        space = reader.space()
+        try:
+            n = self.sock.recv_into(space)
+        except OSError:   # (BlockingIOError: nothing there)
+            return False
+        if not n:
+            self._drop_tcp()
+            return False
+        reader.end += n
+        reader.drained = n < len(space)
+        self.last_rx = time.monotonic()
+        return True
+
+    def accepted(self, msgs: list) -> list:
+        """What the link's guard lets through of one read's messages (without a guard: the
+        good ones, not pymavlink's bad data)."""
+        if self.guard is not None:
+            return self.guard.accept(self, msgs, None)
+        return [m for m in msgs if m.get_msgId() >= 0]
+
     def _recv_stream(self, reader: "StreamReader", sim_ns: int) -> list:
         out: list = []
         for _ in range(64):
-            space = reader.space()
-            try:
-                n = self.sock.recv_into(space)
-            except (BlockingIOError, InterruptedError):
+            if not self.stream_read(reader):
                 break
-            except OSError:
-                break
-            if not n:
-                self._drop_tcp()
-                break
-            reader.end += n
-            self.last_rx = time.monotonic()
-            msgs = reader.messages(self, sim_ns)
-            if self.guard is not None:
-                out.extend(self.guard.accept(self, msgs, None))
-            else:
-                out.extend(m for m in msgs if m.get_msgId() >= 0)
-            if n < len(space):
+            out.extend(self.accepted(reader.messages(self, sim_ns)))
+            if reader.drained:
                 break   # all there was (what comes later wakes the next wait)
         return out
 
@@ -615,6 +625,7 @@ class StreamReader:
         self.buf = np.zeros(1 << 17, np.uint8)
         self.view = memoryview(self.buf)
         self.start = self.end = 0
+        self.drained = True
         self.one = np.zeros(wire.MAV_MAX_FRAME + wire.MAV_SIGNATURE_LEN, np.uint8)
         self.pay, self.h = np.zeros(256, np.uint8), np.zeros(wire.N_HDR, np.int64)
         self.kinds = np.zeros(wire.N_ROWS, np.int64)
