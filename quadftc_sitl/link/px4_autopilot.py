@@ -85,7 +85,7 @@ from ..scenario import load_scenario, resolve_scenario
 from ..logrow import row_schema
 from .node import NodeBase, exit_now, run_loop
 from .transport import (FLUSH_BYTES, K_HELLO, K_ROW, K_ROWSCHEMA, TX, Endpoint, ParentWatch, Tap,
-                        parse_url, statustext_messages, tap_from_fd)
+                        parse_url, prepare_stream_reader, statustext_messages, tap_from_fd)
 
 M = mavlink
 SYSID, COMPID = 1, 1                    # PX4's defaults (MAV_SYS_ID, MAV_COMP_ID)
@@ -176,6 +176,7 @@ class Px4Autopilot(NodeBase):
                                            self.vehicle.u_min, self.vehicle.u_max, self.speed_map)
         self.frames = self.steps = self.held = self.disarmed_frames = self.connections = 0
         self.out = AnswerBuffers(self.tap)
+        prepare_stream_reader()
         self.next_hb = 0.0
 
     def log(self, text: str) -> None:

@@ -41,7 +41,7 @@ from ..vehicle_file import sensor_model
 from . import guard as link_guard
 from . import signing
 from .fastmav import FAST
-from .transport import FLUSH_BYTES, TX, Endpoint, Tap
+from .transport import FLUSH_BYTES, TX, Endpoint, Tap, prepare_stream_reader
 
 M = mavlink
 HEARTBEAT_S = 1.0
@@ -75,6 +75,8 @@ class Px4SimLink:
         # the frame built, framed and recorded in one compiled call where the link is plain
         # (no key: signing is pymavlink's; QUADFTC_SIM_CODEC=pymavlink: all pymavlink)
         self.fast = FastFrames(self, plant) if FAST and key is None and tap.fast else None
+        if self.fast is not None:
+            prepare_stream_reader()
 
     @property
     def url(self) -> str:
@@ -259,7 +261,8 @@ class FastFrames:
         tap = ep.tap
         out: list = []
         for _ in range(64):
-            rows = reader.take(tap, ep.link, sim_ns, HIL_ACTUATOR_CONTROLS)
+            rows = reader.take(tap, ep.link, sim_ns, HIL_ACTUATOR_CONTROLS) \
+                if reader.end > reader.start else 0
             if not rows:
                 if out or ep.sock is None or not ep.stream_read(reader):
                     break

@@ -613,6 +613,14 @@ class Endpoint:
                     pass
 
 
+def prepare_stream_reader() -> None:
+    """The stream reader's compiled entry found now (on a cold cache: compiled, seconds), at a
+    node's start, not on its link's first read, when a ground station already waits for it."""
+    _load()
+    if FAST:
+        _take_frames(*_take_frames.example())
+
+
 class StreamReader:
     """A TCP link's received bytes and the compiled reading of them (``core.wire.take_frames``):
     the simulator link's four messages become :class:`~.fastmav.StreamMessage` objects,
@@ -676,11 +684,12 @@ class StreamReader:
         """Every whole unit read so far, as messages (pymavlink's ``MAVLink_bad_data`` for
         garbage, as its parser gives it)."""
         out: list = []
-        while True:
+        while self.end > self.start:
             rows = self.take(ep.tap, ep.link, sim_ns)
             if not rows:
-                return out
+                break
             self.row_messages(ep, sim_ns, rows, out)
+        return out
 
     def row_messages(self, ep: "Endpoint", sim_ns: int, rows: int, out: list) -> None:
         """The ``rows`` last taken as messages, onto ``out``."""
