@@ -18,6 +18,10 @@ for), of simulated time:
   ``time_usec`` >= the frame's (PX4 stamps it with its clock, which lockstep set to the
   frame's time); its ``controls[0..n)`` drive the plant for the frame's steps, held.
 
+On a link without a key the frames are built, framed and recorded by compiled code
+(:class:`FastFrames`; docs/protocol.md, "On the wire"), byte for byte what the pymavlink
+messages above would be.
+
 The link has one peer at a time (a second connection waits in the backlog); a peer that
 disconnects is lost (failsafe, as on UDP) and a new connection resumes the flight. The noise
 draws come from one generator seeded by the vehicle file's ``[sensors] seed``: over TCP in
