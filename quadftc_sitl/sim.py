@@ -125,20 +125,46 @@ def _split(groups: list[list[str]]) -> tuple[list[str], list[str]]:
 
 
 def _free_cores() -> float:
-    """This process's cores less the load average. The second compiling process is started
-    with half a core free or more (on 2 cores, a load average of 1.5 or less; the minute
-    before a first run usually holds its install): on the shared 2-core VM two processes took
-    21-31 s against one's 52-62 s at load 1.0-1.4, as long at 1.7, and longer at 3.4-4.7
-    (docs/benchmark.md, "The cold compile again")."""
+    """This process's cores less the work on them: the idle share of the CPUs over a 0.2 s
+    sample of ``/proc/stat`` (Linux), else the load average. The second compiling process is
+    started with half a core free or more: on the shared 2-core VM two processes took 21-31 s
+    against one's 52-62 s at load 1.0-1.4, as long at 1.7, and longer at 3.4-4.7
+    (docs/benchmark.md, "The cold compile again"). The load average lags by a minute: right
+    after a benchmark it said 1.5 on an idle machine, and one process took 37 s against two's
+    20 s; the sample sees the machine as it is."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:   # not Linux
         cores = os.cpu_count() or 1
+    idle = _idle_cpus()
+    if idle is not None:
+        return min(cores, idle)
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):
         load = 0.0
     return cores - load
+
+
+def _idle_cpus(seconds: float = 0.2) -> float | None:
+    """How many of the machine's CPUs were idle over ``seconds`` (``/proc/stat``'s first
+    line: idle + iowait of the total), None where there is no ``/proc/stat``."""
+    import time
+
+    def sample():
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+        return v[3] + v[4], sum(v)
+
+    try:
+        i0, t0 = sample()
+        time.sleep(seconds)
+        i1, t1 = sample()
+    except (OSError, ValueError, IndexError):
+        return None
+    if t1 <= t0:
+        return None
+    return (i1 - i0) / (t1 - t0) * (os.cpu_count() or 1)
 
 
 def _start_warm_child(names: list[str]):

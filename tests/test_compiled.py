@@ -203,3 +203,24 @@ def test_cold_compile_in_two_processes_fills_the_cache(tmp_path):
         log = simulate(sc, law, steps=300)
         here = np.concatenate([log.attitude, log.motors, log.internals["s"]], axis=1)
         assert np.array_equal(np.load(out), here), law
+
+
+def test_idle_cpus_sees_a_busy_core():
+    """The cold compile's choice of one or two processes reads the machine's idle CPUs from a
+    short /proc/stat sample: a process spinning on a core takes (about) one off it."""
+    import time
+
+    from quadftc_sitl.sim import _idle_cpus
+    n = os.cpu_count() or 1
+    idle = _idle_cpus()
+    if idle is None:
+        pytest.skip("no /proc/stat here")
+    assert 0.0 <= idle <= n + 1e-9
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)   # started and spinning
+        busy = _idle_cpus(0.5)
+    finally:
+        burner.kill()
+        burner.wait()
+    assert busy <= n - 0.7, (busy, n)

@@ -97,7 +97,7 @@ def warm(name: str, sentinels, run) -> None:
     _announced.add(name)
     if is_cached(*sentinels):
         return   # loaded from the cache on first call
-    print("quadftc: compiling the flight core (first run only, a minute or more; cached after):",
+    print("quadftc: compiling the flight core (first run only: ~20 s on 2 free cores, ~40 s on one; cached after):",
           end="", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
 
