@@ -238,17 +238,16 @@ class Deriver:
         scan's ~3)."""
         n0 = self.records
         take = self._take
-        pending = [list(q) for q in self.pending]
-        for q in self.pending:
-            q.clear()
         if pre is None:
-            for i, r in merged(pending):
+            for i, r in merged(self.pending):
                 take(i, r)
         else:
             nxt = pre.next
-            for i, r in merged(pending):
+            for i, r in merged(self.pending):
                 take(i, r, nxt(i, r[4]))
             self.precoded += pre.taken
+        for q in self.pending:
+            q.clear()
         return self.records - n0
 
     def _take(self, i: int, r: tuple, pre=None) -> None:
@@ -265,8 +264,9 @@ class Deriver:
 
 
 def merged(sources):
-    """``(source index, record)`` of every record of finished sources (lists in their order),
-    in :class:`Deriver`'s order: by wall time, then source, then place."""
+    """``(source index, record)`` of every record of finished sources (sequences in their
+    order, read once at the first record), in :class:`Deriver`'s order: by wall time, then
+    source, then place."""
     streams = [[(r[4], i, k, r) for k, r in enumerate(q)] for i, q in enumerate(sources)]
     for _, i, _, r in heapq.merge(*streams):
         yield i, r
