@@ -695,11 +695,13 @@ def lockstep(scenario: Path, workdir: Path, record: str, steps: int | None = Non
     if spin_by_process:
         spec["spin_by_process"] = spin_by_process
         spec["out"] += "-" + "-".join(f"{v:g}" for v in spin_by_process.values())
-    env = dict(os.environ, QUADFTC_SIM_CODEC=codec)
+    env = dict(os.environ, QUADFTC_SIM_CODEC=codec, PYTHONPATH=str(ROOT))
     if source is not None:
         env.update(PYTHONPATH=str(source), QUADFTC_BENCH_SOURCE=str(source))
+    # not from the checkout: its children run ``python -m quadftc_sitl.cli``, and ``-m`` puts
+    # the working directory first on their path (the baseline's children ran this tree's code)
     p = subprocess.run([sys.executable, __file__, "--flight-child", json.dumps(spec)], env=env,
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=600, cwd=tempfile.gettempdir())
     if p.returncode != 0:
         raise RuntimeError(f"lockstep flight failed ({spec}):\n{p.stderr[-3000:]}")
     res = json.loads(p.stdout.strip().splitlines()[-1])
