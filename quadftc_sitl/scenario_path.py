@@ -19,3 +19,17 @@ def resolve_scenario(arg: str | None) -> Path:
         return p
     cand = SCENARIO_DIR / f"{arg}.toml"
     return cand if cand.exists() else p
+
+
+def scenario_name(path: Path) -> str:
+    """The name a scenario file gives itself (its ``name``, else the file's stem, as
+    ``scenario.load_scenario`` reads it), without loading the scenario: ``quadftc run`` makes
+    the flight's directory and spool before it starts the processes that write into them."""
+    import tomllib
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            name = tomllib.load(f).get("name", path.stem)
+    except (OSError, ValueError):   # load_scenario says what is wrong with it
+        return path.stem
+    return name if isinstance(name, str) else path.stem

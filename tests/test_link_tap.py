@@ -1,7 +1,10 @@
 """The recording tap (link/transport.py Tap): records appended to its preallocated block by the
 one compiled writer (core/wire.py record_into) reach the recorder's reader intact and in order,
-over a real Unix socket pair."""
+over a real Unix socket pair or into the process's spool file (hello and stats over the socket
+too); its state shared through a file mapped by a reader; a spool file that cannot be written
+(a full disk) drops the records it says it dropped and nothing else breaks."""
 import json
+import os
 import socket
 import struct
 import threading
@@ -9,8 +12,9 @@ import threading
 import numpy as np
 
 from quadftc_sitl.core import wire
-from quadftc_sitl.link.transport import (FLUSH_BYTES, K_FRAME, K_JSON, K_ROW, K_STATS, LINK_ID,
-                                         RX, TX, Tap)
+from quadftc_sitl.link.transport import (FLUSH_BYTES, K_FRAME, K_HELLO, K_JSON, K_ROW, K_STATS,
+                                         LINK_ID, RX, TAP_SIM_WORD, TAP_STATE_WORDS, TX, Tap,
+                                         shared_tap_state)
 from quadftc_sitl.recording.spool import read_records
 
 
@@ -97,3 +101,60 @@ def test_cut_takes_back_one_frame_and_keeps_what_follows(tmp_path):
     assert [(r[0], r[3], bytes(r[5])) for r in got] == [
         (K_FRAME, 1, b"first"), (K_ROW, 3, np.arange(2.0).tobytes())]
     assert tap.counts_by_name() == {"sim/rx": 1}
+
+
+def test_spool_file_gets_every_record_and_the_socket_only_hello_and_stats(tmp_path):
+    a, b = socket.socketpair()
+    reader = Reader(b, tmp_path / "socket")
+    spool = tmp_path / "vehicle.rec"
+    fd = os.open(spool, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    tap = Tap(a, spool_fd=fd)
+    tap.record(K_HELLO, 0, b'{"process": "vehicle"}')
+    frames = [bytes([k % 256]) * (1 + k % 200) for k in range(3000)]   # several flushes
+    for k, fr in enumerate(frames):
+        tap.frame(LINK_ID["sim"], TX, 1000 * k, fr)
+    tap.record(K_ROW, 5, struct.pack("<2d", 1.0, 2.0))
+    tap.close({"x": 2})
+    on_socket = reader.records()
+    assert [r[0] for r in on_socket] == [K_HELLO, K_STATS]
+    assert json.loads(on_socket[1][5])["x"] == 2
+    got = read_records(spool)
+    assert [r[0] for r in got] == [K_HELLO] + [K_FRAME] * len(frames) + [K_ROW, K_STATS]
+    assert [bytes(r[5]) for r in got[1:-2]] == frames
+    assert [bytes(r[5]) for r in (got[0], got[-1])] == [bytes(r[5]) for r in on_socket]
+    with __import__("pytest").raises(OSError):
+        os.fstat(fd)   # the tap closed its spool file
+
+
+def test_shared_state_shows_the_latest_frame_time_to_a_reader(tmp_path):
+    import mmap
+    with open(tmp_path / "state", "w+b") as f:
+        st = shared_tap_state(f.fileno())
+        view = mmap.mmap(f.fileno(), 8 * TAP_STATE_WORDS)   # the run driver's side
+
+        def sim_ns():
+            return struct.unpack_from("<q", view, 8 * TAP_SIM_WORD)[0]
+        tap = Tap(None, state=st)   # unrecorded (--record off): progress still moves
+        assert sim_ns() == 0
+        tap.frame(LINK_ID["sim"], TX, 5_000_000, b"abc")
+        tap.frame(LINK_ID["gcs"], TX, 3_000_000, b"older")   # not back in time
+        assert sim_ns() == 5_000_000 and tap.counts_by_name() == {"sim/tx": 1, "gcs/tx": 1}
+        tap.frame(LINK_ID["sim"], RX, 6_000_000, b"abc")
+        assert sim_ns() == 6_000_000
+
+
+def test_full_disk_drops_records_says_so_and_the_flight_goes_on(tmp_path):
+    if not os.path.exists("/dev/full"):
+        __import__("pytest").skip("no /dev/full here")
+    a, b = socket.socketpair()
+    reader = Reader(b, tmp_path / "socket")
+    tap = Tap(a, spool_fd=os.open("/dev/full", os.O_WRONLY))
+    tap.record(K_HELLO, 0, b"{}")
+    for k in range(2000):
+        tap.frame(0, TX, k, b"x" * 100)   # flushes hit ENOSPC: no exception here
+    assert tap.broken and "spool file" in tap.error
+    tap.close({"y": 1})
+    on_socket = reader.records()
+    stats = json.loads(on_socket[-1][5])
+    assert stats["y"] == 1 and "No space left" in stats["record_error"]
+    assert tap.counts_by_name() == {"sim/tx": 2000}   # counted all the same

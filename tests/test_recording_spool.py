@@ -3,13 +3,16 @@
 * one flight recorded both ways at once (decoded in flight, as with --live, and spooled): the
   spool derived after the flight gives every channel of the in-flight file, message for message;
 * a flight recorded the default way (spooled) holds the same deterministic channels as one
-  decoded in flight, and no spool is left behind;
+  decoded in flight, and no spool is left behind; its children wrote their spool files
+  themselves (no frame reached the driver while flying), and the driver's own frames carry
+  the vehicle's sim time as its shared tap state gives it (the fault command at its step);
 * the spool derived while the flight flies (``Flight.trail``: a SCHED_IDLE thread) gives
   what it gives derived after the flight, message for message; the trailing merge fed the
   files piece by piece in any order gives the one-shot merge;
 * a ``quadftc run`` killed with SIGKILL while flying loses at most the last second, and
   ``log recover`` rebuilds the decoded channels from the spool.
 """
+import json
 import re
 import signal
 import subprocess
@@ -43,11 +46,15 @@ def channels(path) -> dict:
     return dict(out), schemas
 
 
+FLIGHTS: dict = {}   # name -> the Flight that flew it
+
+
 def fly(d, sc_path, inline: bool, keep_spool: bool, name: str, trail: bool = False):
     sc = load_scenario(sc_path)
     f = Flight(sc_path, sc, LAW, "tuned", d / name, gcs="udpout:127.0.0.1:9", quiet=True,
                progress=False)
     f.inline, f.keep_spool, f.trail = inline, keep_spool, trail
+    FLIGHTS[name] = f
     return f.fly(), sc
 
 
@@ -173,6 +180,23 @@ def test_spooled_flight_same_deterministic_channels_no_spool_left(both):
                   "/sim/rx/HIL_ACTUATOR_CONTROLS", "/controller/internals"):
         assert [(t, x) for t, _, x in a[topic]] == [(t, x) for t, _, x in b[topic]], topic
         assert len(b[topic]) >= 1000
+
+
+def test_children_write_their_spools_and_the_driver_stamps_with_the_vehicles_time(both):
+    inflight, _, spooled = both
+    f = FLIGHTS["spooled"]
+    # while flying, only the children's hello and stats came over their sockets
+    assert {c.process: c.frames for c in f.collectors} == {"vehicle": 0, "controller": 0}
+    assert FLIGHTS["both"].collectors[0].frames > 1000   # decoded in flight: every frame came
+    b, _ = channels(spooled)
+    assert len(b["/sim/tx/HIL_STATE_QUATERNION"]) >= 1000
+    # the fault (t = 0.5 s) is commanded while the vehicle is paused at its step: the
+    # command's frame has that step's time, as the vehicle's own frames of that moment
+    cmds = [(t, json.loads(x)) for t, _, x in b["/driver/tx/COMMAND_LONG"]]
+    inject = [t for t, m in cmds if m["command"] == 420]
+    assert inject == [500_000_000], cmds
+    times = [t for t, _, _ in b["/driver/rx/raw"]]
+    assert times == sorted(times) and times[-1] == 1_000_000_000
 
 
 @pytest.mark.slow   # a real run killed mid-flight; the spool's equality tests above stay everyday

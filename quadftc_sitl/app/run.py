@@ -6,14 +6,17 @@ its step with SIM_PAUSE_AT + MAV_CMD_DO_PAUSE_CONTINUE), record every frame of e
 ``OUT/<scenario>/<law>.mcap``, stop both, then print the comparison table and write figures
 (``analysis.compare.report``) from FlightLogs rebuilt from the MCAP files.
 
-Recording is off the lockstep critical path: the children forward every frame they send and
-receive (and the controller its per-step row, binary) over a Unix socket pair to this process,
-where a collector thread per child appends the records, undecoded, to the flight's spool
-(``recording/spool.py``: ``<law>.mcap.spool/``, one file per source, whole records, no
-buffering in this process). After the flight (and on Ctrl-C/SIGTERM) the spool is replayed
-through the FlightRecorder: the decoded JSON channels, Foxglove's channels, the indexes; the
-file is the one decoding in flight wrote. With ``--live`` the records are decoded as they come
-(the live server serves what it decodes). After a SIGKILL ``quadftc log recover`` rebuilds the
+Recording is off the lockstep critical path: each child appends every frame it sends and
+receives (and the controller its per-step row, binary), undecoded, in blocks of 64 KiB or
+20 ms, to its own file of the flight's spool (``recording/spool.py``: ``<law>.mcap.spool/``,
+one file per source, opened here and inherited), so nothing in this process wakes while the
+lockstep pair flies on the two cores; only the children's hello and stats records come over
+their Unix socket, and the vehicle's sim time is read from the tap state it shares with this
+process (an inherited file, mapped by both). After the flight (and on Ctrl-C/SIGTERM) the
+spool is replayed through the FlightRecorder: the decoded JSON channels, Foxglove's channels,
+the indexes; the file is the one decoding in flight wrote. With ``--live`` the children send
+every record over the socket and a collector thread per child decodes them as they come (the
+live server serves what it decodes). After a SIGKILL ``quadftc log recover`` rebuilds the
 flight from its spool.
 
 Start-up: the vehicle's listening sockets are bound here and inherited, so both children start
@@ -27,6 +30,7 @@ import os
 import platform
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -35,7 +39,8 @@ from pathlib import Path
 
 from ..link.driver import DriverError, GroundScript, RESULT_NAMES
 from ..link.options import LinkOptions, OptionError, add_run_link_args, child_args
-from ..link.transport import (DIRS, K_FRAME, K_HELLO, K_STATS, LINKS, REC_HEADER, bind_for_child)
+from ..link.transport import (DIRS, K_FRAME, K_HELLO, K_STATS, LINKS, REC_HEADER, TAP_SIM_WORD,
+                              TAP_STATE_WORDS, bind_for_child)
 
 # What goes into the MCAP (every frame is counted either way; the counts are in the
 # quadftc.link.stats metadata, so a test can still see that every frame sent arrived):
@@ -72,10 +77,11 @@ class RecorderSink:
     ``inline``: decoded into the FlightRecorder as they arrive (``--live`` serves what it
     decodes; a test records both ways at once to compare them)."""
 
-    def __init__(self, rec, spool=None, inline: bool = True, trail: bool = False):
+    def __init__(self, rec, spool=None, inline: bool = True, trail: bool = False,
+                 vehicle_state=None):
         self.rec = rec
         self.lock = threading.Lock()
-        self.sim_ns = 0
+        self.vehicle_state = vehicle_state   # the vehicle's tap state, shared (Flight._spawn)
         self.hello: dict[str, dict] = {}
         self.stats: dict[str, dict] = {}
         self.hello_event = threading.Condition(self.lock)
@@ -92,10 +98,17 @@ class RecorderSink:
         self.trail_cpu_s = 0.0
         self._trailer: threading.Thread | None = None
         self._finishing = threading.Event()
-        if spool is not None:
+        if spool is not None:   # the children write their own files unless decoded here
             from ..recording.spool import SpoolFile
             self.spools = {p: SpoolFile(Path(spool) / f"{p}.rec")
-                           for p in ("vehicle", "controller", "driver")}
+                           for p in (("vehicle", "controller", "driver") if self.inline
+                                     else ("driver",))}
+
+    @property
+    def sim_ns(self) -> int:
+        """The vehicle's latest sim time (its last frame's), as its tap state says."""
+        st = self.vehicle_state
+        return struct.unpack_from("<q", st, 8 * TAP_SIM_WORD)[0] if st is not None else 0
 
     def frame(self, link: int, direction: int, data: bytes, sim_ns: int,
               wall_ns: int | None = None) -> None:
@@ -192,8 +205,9 @@ class SinkTap:
 
 
 class Collector(threading.Thread):
-    """Reads one child's record stream to EOF: whole records appended to its spool file (a walk
-    over the headers, nothing decoded) and/or, inline, written into the FlightRecorder."""
+    """Reads one child's record stream to EOF: its hello and stats records (all that comes
+    while the child writes its own spool file) or, inline, every record, written into the
+    FlightRecorder (and with ``keep_spool`` appended to the child's spool file as well)."""
 
     def __init__(self, sock: socket.socket, process: str, sink: RecorderSink):
         super().__init__(name=f"collect-{process}", daemon=True)
@@ -217,7 +231,6 @@ class Collector(threading.Thread):
                 buf += chunk
                 off, n = 0, len(buf)
                 with sink.lock:
-                    sim_ns = sink.sim_ns
                     while n - off >= hl:
                         kind, link, d, t_ns, wall_ns, ln = unpack(buf, off)
                         if n - off - hl < ln:
@@ -226,8 +239,6 @@ class Collector(threading.Thread):
                         off = start + ln
                         if kind == K_FRAME:
                             self.frames += 1
-                            if link == 0 and t_ns > sim_ns:
-                                sim_ns = t_ns
                         elif kind == K_HELLO:
                             sink.hello[self.process] = json.loads(buf[start:off])
                             sink.hello_event.notify_all()
@@ -237,7 +248,6 @@ class Collector(threading.Thread):
                             applier.apply(kind, link, d, t_ns, wall_ns, buf[start:off])
                     if spool is not None:
                         spool.write(bytes(buf[:off]))
-                    sink.sim_ns = sim_ns
                 del buf[:off]
         except Exception as e:   # keep what was recorded; say what went wrong
             sink.errors.append(f"{self.process} collector: {e!r}")
@@ -337,16 +347,35 @@ class Flight:
         self.result: dict = {}
 
     def _spawn(self, process: str, argv: list[str], fds=()) -> subprocess.Popen:
+        """One child, given its record socket, its tap state (a file both map: the vehicle's
+        sim time is read from it here) and, unless its records are decoded here while flying,
+        its spool file to append to."""
+        import mmap
+        import tempfile
         parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         parent.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        state = tempfile.TemporaryFile()   # unlinked: gone with the last process that maps it
+        state.truncate(8 * TAP_STATE_WORDS)
+        self.tap_states[process] = mmap.mmap(state.fileno(), 8 * TAP_STATE_WORDS)
+        own = [child.fileno(), state.fileno()]
         cmd = [sys.executable, "-m", "quadftc_sitl.cli", *argv, "--record-fd",
-               str(child.fileno())]
+               str(child.fileno()), "--tap-state-fd", str(state.fileno())]
+        if self.spool is not None and not self.inline_recording:
+            spool = os.open(Path(self.spool) / f"{process}.rec",
+                            os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+            own.append(spool)
+            cmd += ["--spool-fd", str(spool)]
         cmd += child_args(process, self.link_options)
         if self.quiet:
             cmd.append("--quiet")
-        p = subprocess.Popen(cmd, pass_fds=(child.fileno(), *fds), stdout=subprocess.DEVNULL,
-                             stdin=subprocess.DEVNULL)
-        child.close()
+        try:
+            p = subprocess.Popen(cmd, pass_fds=(*own, *fds), stdout=subprocess.DEVNULL,
+                                 stdin=subprocess.DEVNULL)
+        finally:
+            child.close()
+            state.close()
+            for fd in own[2:]:
+                os.close(fd)
         self.socks[process] = parent
         self.procs[process] = p
         return p
@@ -413,21 +442,33 @@ class Flight:
                                    *self.controller_args])
 
     def fly(self) -> Path:
-        self.procs, self.socks, self.collectors = {}, {}, []
+        self.procs, self.socks, self.collectors, self.tap_states = {}, {}, [], {}
         # wall time of each phase (s from the start of fly), in the stats: where a run's time
         # outside its flight loop goes
         self.t0 = time.monotonic()
         self.timing: dict[str, float] = {}
+        from ..recording.spool import open_spool
+        # the records are decoded here while flying (--live serves what it decodes; keep_spool:
+        # a test records both ways), else each child appends them to its spool file, made now
+        self.inline_recording = self.inline or self.live is not None
         try:
-            self._start_children()
-            if self.scenario is None:   # loaded while the children start
-                from ..scenario import load_scenario
-                self.scenario = load_scenario(self.scenario_path)
-                self.out = self.out / self.scenario.name
-            sc = self.scenario
-            self.steps = sc.steps if self.steps is None else min(self.steps, sc.steps)
+            if self.scenario is None:   # named now, loaded while the children start
+                from ..scenario_path import scenario_name
+                name = scenario_name(self.scenario_path)
+                self.out = self.out / name
             self.out.mkdir(parents=True, exist_ok=True)
             path = self.out / f"{self.law}.mcap"
+            self.spool = open_spool(path) if self.record != "off" and (
+                not self.inline_recording or self.keep_spool) else None
+            self._start_children()
+            if self.scenario is None:
+                from ..scenario import load_scenario
+                self.scenario = load_scenario(self.scenario_path)
+                if self.scenario.name != name:
+                    raise DriverError(f"{self.scenario_path}: its name changed while it was "
+                                      f"read ({name!r}, then {self.scenario.name!r})")
+            sc = self.scenario
+            self.steps = sc.steps if self.steps is None else min(self.steps, sc.steps)
             from ..recording.recorder import FlightRecorder
             from ..recording.wellknown import motors_of
             rec = FlightRecorder(path, flush_interval_s=1.0,
@@ -438,11 +479,8 @@ class Flight:
             raise
         if self.live is not None:
             self.live.reset(rec.schemas)
-        from ..recording.spool import open_spool
-        inline = self.inline or self.live is not None
-        spool = open_spool(path) if (not inline or self.keep_spool) and self.record != "off" \
-            else None
-        self.sink = RecorderSink(rec, spool, inline, trail=self.trail)
+        self.sink = RecorderSink(rec, self.spool, self.inline_recording, trail=self.trail,
+                                 vehicle_state=self.tap_states.get("vehicle"))
         self.sink.keep_spool = self.keep_spool
         driver = None
         try:

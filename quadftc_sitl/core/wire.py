@@ -637,9 +637,11 @@ def frame_time_is(h, time_usec):
 # -- the recording stream: records appended to a preallocated block ---------------------------
 # A record is link.transport.REC_HEADER ('<BBBxqqI': kind, link, direction, pad, sim_ns,
 # wall_ns, payload length) then the payload. ``tap`` is the writer's int64 state: the block's
-# fill at T_POS, then a frame counter per (link, direction) from T_COUNTS.
+# fill at T_POS, the latest sim time of a frame seen at T_SIM (the run driver reads the
+# vehicle's, in memory it shares, for its progress and its own records' times), then a frame
+# counter per (link, direction) from T_COUNTS.
 REC_HEADER_LEN = 24
-T_POS, T_OVERFLOW, T_COUNTS = 0, 1, 2
+T_POS, T_OVERFLOW, T_SIM, T_COUNTS = 0, 1, 2, 3
 
 
 @njit
@@ -668,6 +670,8 @@ def record_into(block, tap, kind, link, direction, sim_ns, wall_ns, data, n):
 def frame_into(block, tap, keep, link, direction, sim_ns, wall_ns, data, n):
     """A frame seen on a link: counted, and with ``keep`` recorded (K_FRAME = 1)."""
     tap[T_COUNTS + 2 * link + direction] += 1
+    if sim_ns > tap[T_SIM]:
+        tap[T_SIM] = sim_ns
     if keep:
         record_into(block, tap, 1, link, direction, sim_ns, wall_ns, data, n)
 

@@ -39,7 +39,8 @@ from ..core.wire import HilState, decode_motors, euler_to_quaternion, \
 from ..scenario import load_scenario, resolve_scenario
 from ..logrow import FDI_KEYS, INTERNALS_FIXED, row_schema
 from .transport import (FLUSH_BYTES, K_HELLO, K_ROW, K_ROWSCHEMA, TX, Endpoint, ParentWatch,
-                        Tap, param_name, statustext_messages, tap_from_fd)
+                        Tap, add_record_args, param_name, statustext_messages,
+                        tap_from_args)
 from .fastmav import FAST
 from . import guard as link_guard
 from .node import NodeBase, exit_now, run_loop
@@ -454,7 +455,7 @@ class FrameSteps:
         # the row as controller_frame writes it is the row the schema announced
         if node.row.size != 8 * self.s.row.shape[0]:
             raise ValueError("the law's internals do not fit the row schema")
-        self.keep = (tap.keep, node.record_internals and tap.sock is not None)
+        self.keep = (tap.keep, node.record_internals and tap.recording)
         self._frame = entry(type(node.law).frame, *self._args(), self.rx, 0, self.tx,
                             (0, 0, 0, 0, 0), self.s, tap.block, tap.st, self.keep, 0)
 
@@ -511,10 +512,8 @@ def register(sub) -> None:
     p.add_argument("--spin-us", type=float, default=200.0,
                    help="busy-poll the sim link this long before blocking (default 200 us; "
                         "0 = always block)")
-    p.add_argument("--record-fd", type=int, default=None, help=argparse.SUPPRESS)
     # what goes to the recorder (quadftc run --record): frames are counted either way
-    p.add_argument("--no-record-frames", dest="record_frames", action="store_false",
-                   help=argparse.SUPPRESS)
+    add_record_args(p)
     p.add_argument("--no-record-internals", dest="record_internals", action="store_false",
                    help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
@@ -549,7 +548,7 @@ def main(args) -> int:
         return px4_main(args)
     scenario = load_scenario(resolve_scenario(args.scenario))
     fdi = fdi_of(args, scenario.fdi)
-    tap = tap_from_fd(args.record_fd, frames=args.record_frames)
+    tap = tap_from_args(args)
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet,
                           fdi=fdi)
     try:

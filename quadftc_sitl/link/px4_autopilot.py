@@ -85,7 +85,7 @@ from ..scenario import load_scenario, resolve_scenario
 from ..logrow import row_schema
 from .node import NodeBase, exit_now, run_loop
 from .transport import (FLUSH_BYTES, K_HELLO, K_ROW, K_ROWSCHEMA, TX, Endpoint, ParentWatch, Tap,
-                        parse_url, prepare_stream_reader, statustext_messages, tap_from_fd)
+                        parse_url, prepare_stream_reader, statustext_messages, tap_from_args)
 
 M = mavlink
 SYSID, COMPID = 1, 1                    # PX4's defaults (MAV_SYS_ID, MAV_COMP_ID)
@@ -138,7 +138,7 @@ class Px4Autopilot(NodeBase):
         self.quiet = quiet
         self.tap = tap if tap is not None else Tap(None)
         # a row per answered frame when recording (the truth asked every frame for it)
-        self.recording = self.tap.sock is not None and record_internals
+        self.recording = self.tap.recording and record_internals
         # the motor FDI and supervisor on what the autopilot sees (link/fdi_shell.py, the UDP
         # controller's): the filter's attitude, the gyro's rates, the altitude source, at dt
         self.fdi = None
@@ -148,7 +148,7 @@ class Px4Autopilot(NodeBase):
         self.schema = row_schema(self.fc.law.internals(), fdi=self.fdi is not None) + \
             [("estimate", 3)]
         self.row = struct.Struct("<%dd" % sum(n for _, n in self.schema))
-        if self.tap.sock is not None:
+        if self.tap.recording:
             self.tap.record(K_ROWSCHEMA, 0, json.dumps({"law": law, "preset": preset,
                                                         "fields": self.schema}).encode())
         self.ep: Endpoint | None = None
@@ -530,7 +530,7 @@ def main(args) -> int:
                                          and 1.0 <= args.rate_hz <= 10000.0):
         print("quadftc controller: --rate-hz must be in [1, 10000]", file=sys.stderr)
         return 2
-    tap = tap_from_fd(args.record_fd, frames=args.record_frames)
+    tap = tap_from_args(args)
     try:
         node = Px4Autopilot(scenario, args.law, args.preset, args.px4, args.state,
                             args.alt_source, args.rate_hz, quiet=args.quiet, tap=tap,

@@ -6,10 +6,13 @@ server) with plain sockets, so the exact bytes of every frame sent and received 
 the flight record and the hot path stays short (no mavutil bookkeeping). ``udpin`` with port 0
 binds a free port; :attr:`Endpoint.url` then names the real one.
 
-:class:`Tap` forwards ``(kind, link, direction, sim_ns, wall_ns, payload)`` records of every frame
-over a reliable local stream (a Unix socket inherited from ``quadftc run``) to the process that
-owns the :class:`~quadftc_sitl.recording.recorder.FlightRecorder`. It buffers and writes with
-``sendall``: blocking back-pressure, never loss. Without a stream it only counts.
+:class:`Tap` writes ``(kind, link, direction, sim_ns, wall_ns, payload)`` records of every
+frame, in blocks: to the flight's spool file that ``quadftc run`` opened for this process
+(``recording/spool.py``; the hello and stats records also go over the run's Unix socket, so
+the driver learns of them at once) or, when the driver decodes while flying (``--live``),
+over that socket, to the process that owns the
+:class:`~quadftc_sitl.recording.recorder.FlightRecorder`. Either way it writes with blocking
+calls: back-pressure, never loss. Without a stream it only counts.
 """
 from __future__ import annotations
 
@@ -74,33 +77,59 @@ FLUSH_BYTES = 64 * 1024
 _BLOCK_BYTES = 1 << 20
 
 def _tap_state() -> np.ndarray:
-    return np.zeros(wire.T_COUNTS + 2 * len(LINKS), np.int64)
+    return np.zeros(TAP_STATE_WORDS, np.int64)
+
+
+# core.wire's layout (T_POS, T_OVERFLOW, T_SIM, the counts), for readers that load no numba
+TAP_SIM_WORD = 2
+TAP_STATE_WORDS = 3 + 2 * len(LINKS)
+
+
+def shared_tap_state(fd: int):
+    """The tap state in the file ``fd`` (``quadftc run`` makes one per child and reads the
+    vehicle's sim time out of it: no record has to reach the driver for that)."""
+    import mmap
+    _load()
+    if (TAP_SIM_WORD, TAP_STATE_WORDS) != (wire.T_SIM, wire.T_COUNTS + 2 * len(LINKS)):
+        raise AssertionError("the tap state's layout is out of step with core.wire")
+    size = 8 * TAP_STATE_WORDS
+    if os.fstat(fd).st_size < size:
+        os.ftruncate(fd, size)
+    return np.frombuffer(mmap.mmap(fd, size), np.int64)
 
 
 class Tap:
     """Counts every frame per (link, direction) and, if given a stream, forwards it.
 
     Records are appended to one preallocated block (``core.wire.record_into``: the stream's
-    one writer, which the nodes' per-step fast paths call from compiled code too) and sent
-    with ``sendall`` past 64 KiB or every ``flush_interval_s`` (:meth:`maybe_flush`).
-    ``frames=False``: frames are counted only (the stream still carries the other records:
-    hello, stats, rows, JSON); the counts go out with the stats, ``frames_recorded`` says which."""
+    one writer, which the nodes' per-step fast paths call from compiled code too) and written
+    past 64 KiB or every ``flush_interval_s`` (:meth:`maybe_flush`): to ``spool_fd`` if given
+    (this process's spool file: while flying, no third process has to wake for the recording,
+    on a machine whose two cores the lockstep pair keeps busy), else with ``sendall`` to
+    ``sock``. With a spool the hello and stats records go to ``sock`` as well, as they are
+    recorded. ``frames=False``: frames are counted only (the stream still carries the other
+    records: hello, stats, rows, JSON); the counts go out with the stats, ``frames_recorded``
+    says which. ``state``: the int64 state array to use (:func:`shared_tap_state`)."""
 
     # the nodes' compiled per-step paths may count and record frames in the block directly
     # (a tap that must see each frame itself, recording.live's, says False)
     fast = True
 
     def __init__(self, sock: socket.socket | None = None, flush_interval_s: float = 0.02,
-                 frames: bool = True):
+                 frames: bool = True, spool_fd: int | None = None, state=None):
         _load()
         self.sock = sock
+        self.spool_fd = spool_fd
+        self.recording = sock is not None or spool_fd is not None
         self.frames = frames
-        self.keep = sock is not None and frames   # frames recorded, not only counted
-        self.block = np.zeros(_BLOCK_BYTES if sock is not None else 64, np.uint8)
-        self.st = _tap_state()                    # core.wire T_*: fill, counters
+        self.keep = self.recording and frames   # frames recorded, not only counted
+        self.block = np.zeros(_BLOCK_BYTES if self.recording else 64, np.uint8)
+        self.st = _tap_state() if state is None else state   # core.wire T_*: fill, counters
         self.flush_interval_s = flush_interval_s
         self._next_flush = time.monotonic() + flush_interval_s
-        self.broken = False
+        self.broken = False        # the records' way out failed: they are dropped from then on
+        self._sock_dead = False    # the socket failed (the driver is gone)
+        self.error: str | None = None   # why records were dropped (the spool's disk full...)
 
     def _room(self, n: int) -> None:
         """Room for one record of ``n`` payload bytes (flushing, or for a record larger than
@@ -134,11 +163,18 @@ class Tap:
             self.flush()
 
     def record(self, kind: int, sim_ns: int, payload: bytes, link: int = 0) -> None:
-        if self.sock is not None:
+        if self.recording:
             n = len(payload)
             self._room(n)
+            pos = int(self.st[wire.T_POS])
             _record_into(self.block, self.st, kind, link, 0, sim_ns, time.time_ns(),
                          np.frombuffer(payload, np.uint8), n)
+            if self.spool_fd is not None and kind in (K_HELLO, K_STATS) \
+                    and self.sock is not None and not self._sock_dead:
+                try:   # the driver waits for these; the spool file gets them with the block
+                    self.sock.sendall(memoryview(self.block)[pos:int(self.st[wire.T_POS])])
+                except OSError:
+                    self._sock_dead = True
             if self.st[wire.T_POS] >= FLUSH_BYTES:
                 self.flush()
 
@@ -148,13 +184,27 @@ class Tap:
     def flush(self) -> None:
         pos = int(self.st[wire.T_POS])
         self.st[wire.T_POS] = 0
-        if self.sock is None or not pos or self.broken:
+        if not self.recording or not pos or self.broken:
+            return
+        data = memoryview(self.block)[:pos]
+        if self.spool_fd is not None:
+            try:
+                while data:
+                    data = data[os.write(self.spool_fd, data):]
+            except OSError as e:   # a full disk: what is on it stays readable (whole records
+                # up to here, the cut tail is left out by its reader)
+                self._broke(f"the spool file: {e}")
             return
         try:
-            self.sock.sendall(memoryview(self.block)[:pos])
-        except OSError:
+            self.sock.sendall(data)
+        except OSError as e:
             # The recorder is gone (parent died): nothing to keep the records for.
-            self.broken = True
+            self._sock_dead = True
+            self._broke(f"the run's socket: {e}")
+
+    def _broke(self, why: str) -> None:
+        self.broken = True
+        self.error = self.error or why
 
     def maybe_flush(self, now: float) -> None:
         if now >= self._next_flush:
@@ -167,10 +217,18 @@ class Tap:
 
     def close(self, stats: dict | None = None) -> None:
         if stats is not None:
-            stats = {**stats, "frames_recorded": self.sock is not None and self.frames,
+            stats = {**stats, "frames_recorded": self.recording and self.frames,
                      "max_rss_kib": _max_rss_kib()}   # the process's peak, just before exit
+            if self.error:
+                stats["record_error"] = self.error
             self.record(K_STATS, 0, json.dumps(stats).encode())
         self.flush()
+        if self.spool_fd is not None:
+            try:
+                os.close(self.spool_fd)
+            except OSError:
+                pass
+            self.spool_fd = None
         if self.sock is not None:
             try:
                 self.sock.shutdown(socket.SHUT_WR)
@@ -188,12 +246,31 @@ def _max_rss_kib() -> int:
         return 0
 
 
-def tap_from_fd(fd: int | None, frames: bool = True) -> Tap:
-    if fd is None or fd < 0:
+def add_record_args(p) -> None:
+    """What ``quadftc run`` gives a node it starts (hidden: not for people): the record
+    stream's socket, the node's spool file, the shared tap state."""
+    import argparse
+    hide = argparse.SUPPRESS
+    p.add_argument("--record-fd", type=int, default=None, help=hide)
+    p.add_argument("--spool-fd", type=int, default=None, help=hide)
+    p.add_argument("--tap-state-fd", type=int, default=None, help=hide)
+    p.add_argument("--no-record-frames", dest="record_frames", action="store_false",
+                   help=hide)   # count frames, do not record them
+
+
+def tap_from_args(args) -> Tap:
+    """The node's :class:`Tap` from :func:`add_record_args`'s flags."""
+    fd, spool = getattr(args, "record_fd", None), getattr(args, "spool_fd", None)
+    state_fd = getattr(args, "tap_state_fd", None)
+    state = shared_tap_state(state_fd) if state_fd is not None and state_fd >= 0 else None
+    sock = None
+    if fd is not None and fd >= 0:
+        sock = socket.socket(fileno=fd)
+        sock.setblocking(True)
+    if sock is None and state is None:
         return Tap(None)
-    s = socket.socket(fileno=fd)
-    s.setblocking(True)
-    return Tap(s, frames=frames)
+    return Tap(sock, frames=getattr(args, "record_frames", True),
+               spool_fd=spool if spool is not None and spool >= 0 else None, state=state)
 
 
 # -- connection strings ------------------------------------------------------------------------

@@ -43,8 +43,8 @@ from .params import ParamTable
 from .relay import ControllerRelay
 from .px4link import Px4SimLink
 from .simlink import HIL_ACTUATOR_CONTROLS, SimLink
-from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, add_bound_arg, param_name,
-                        statustext_messages, take_bound, tap_from_fd)
+from .transport import (K_HELLO, Endpoint, ParentWatch, Tap, add_bound_arg, add_record_args,
+                        param_name, statustext_messages, take_bound, tap_from_args)
 
 M = mavlink
 SYSID, COMPID = 1, 1
@@ -607,9 +607,7 @@ def add_vehicle_args(p) -> None:
     p.add_argument("--spin-us", type=float, default=200.0,
                    help="lockstep: busy-poll the sim link this long before blocking (default "
                         "200 us; 0 = always block, one busy core instead of two)")
-    p.add_argument("--record-fd", type=int, default=None, help=argparse_suppress())
-    p.add_argument("--no-record-frames", dest="record_frames", action="store_false",
-                   help=argparse_suppress())   # count frames, do not forward them
+    add_record_args(p)
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
                    metavar="HOST:PORT",
@@ -617,11 +615,6 @@ def add_vehicle_args(p) -> None:
                         "(default 127.0.0.1:8765)")
     add_bound_arg(p)
     add_vehicle_link_args(p)
-
-
-def argparse_suppress():
-    import argparse
-    return argparse.SUPPRESS
 
 
 def main(args, live=None) -> int:
@@ -632,7 +625,7 @@ def main(args, live=None) -> int:
     if not (math.isfinite(args.speed) and 0.01 <= args.speed <= 1000):
         print("quadftc vehicle: --speed must be in [0.01, 1000]", file=sys.stderr)
         return 2
-    tap = tap_from_fd(args.record_fd, frames=args.record_frames)
+    tap = tap_from_args(args)
     if args.live is not None and live is None:
         print("quadftc vehicle: --live is served by 'quadftc vehicle' (quadftc_sitl.app.vehicle)",
               file=sys.stderr)

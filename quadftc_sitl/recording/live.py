@@ -211,6 +211,7 @@ def live_tap(tap, address: str | None, motors, quiet: bool = False):
             finally:
                 server.close()
 
-    out = LiveTap(tap.sock, tap.flush_interval_s, frames=tap.frames)
+    out = LiveTap(tap.sock, tap.flush_interval_s, frames=tap.frames, spool_fd=tap.spool_fd,
+                  state=tap.st)
     out.server = server
     return out
