@@ -145,7 +145,8 @@ class RecorderSink:
         d = self.deriver
         try:
             while not self._finishing.wait(TRAIL_INTERVAL_S):
-                with self.lock:   # whole records only: the collectors append under this lock
+                with self.lock:   # the driver's records are appended under this lock (the
+                    # children's files may end in a record half written: read keeps it for later)
                     d.read(closed=set(self.closed), bounds={"driver": time.time_ns()})
                 self.trailed += d.emit()
         except Exception as e:   # the spool stays; derive() says so

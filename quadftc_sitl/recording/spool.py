@@ -1,13 +1,16 @@
 """The flight spool: raw records while flying, the decoded MCAP channels derived afterwards.
 
-While a ``quadftc run`` flight flies, the run driver does not decode anything: each child's
-record stream (``link.transport``: ``REC_HEADER`` + payload, the very bytes the child sent over
-its Unix socket) is appended as it arrives, in whole records, to one file per source in
-``FLIGHT.mcap.spool/`` (``vehicle.rec``, ``controller.rec``, ``driver.rec``), unbuffered: what
-was received is in the OS at once, so a SIGKILL of the driver loses only what the children had
-not yet sent (their tap flushes every 20 ms).  That costs the driver a header walk per record
-(~0.3 µs) instead of a decode, a JSON encoding and an MCAP write per frame (~50 µs per step in
-all), so the recorder no longer competes with the two lockstep processes for the two cores.
+While a ``quadftc run`` flight flies, nothing is decoded: each child appends its records
+(``link.transport``: ``REC_HEADER`` + payload) in blocks (64 KiB or every 20 ms, its tap's
+flush) to its own file in ``FLIGHT.mcap.spool/`` (``vehicle.rec``, ``controller.rec``; the
+driver its own frames to ``driver.rec``, unbuffered), opened by the driver and inherited.  What
+was flushed is in the OS at once, so a SIGKILL of the driver loses nothing the children go on
+to write before they stop, and a SIGKILL of a child at most its last block.  The driver does
+nothing for the recording while the pair flies (before, it received every record over the
+socket and appended it, which woke a third process on a machine whose two cores the lockstep
+pair keeps busy: 8-13 % of the loop's rate), instead of a decode, a JSON encoding and an MCAP
+write per frame (~50 µs per step in all, before issue 16).  A file's tail may hold a record cut
+short (a child killed mid-write): its readers leave it out.
 
 After the flight (or, with ``Flight.trail``, already while it flies, by a SCHED_IDLE thread
 of the driver that follows the spool: off by default, see ``app/run.py``), a
