@@ -82,9 +82,8 @@ def main(argv=None) -> int:
                                ("in process, no noise", 0.0)) if not a.px4_alt_source else ():
                 t0 = time.time()
                 f = fly_fdi(sc, LAW, PRESET, gyro_noise_rad_s=noise, seed=motor, supervise=True)
-                n = f.steps
-                row = judge_motor_loss(f.t[:n], f.altitude[:n], f.attitude[:n], f.rates[:n],
-                                       f.declared[:n], onset, z_ref, complete=n == sc.steps)
+                row = judge_motor_loss(f.flown(), onset, z_ref, complete=f.steps == sc.steps,
+                                       onsets=sc.faults.onsets())
                 rows.append(dict(how=how, motor=motor, wall_s=round(time.time() - t0, 1),
                                  **row))
                 print(json.dumps(rows[-1]), flush=True)
@@ -94,7 +93,7 @@ def main(argv=None) -> int:
         d = "-" if r["detect_s"] is None else f"{r['detect_s'] * 1e3:.0f} ms"
         print(f"| {r['how']} | {r['motor']} | {d} | {r['isolated'] == r['motor']} | "
               f"{r['altitude_lost_m']:.2f} m | {r['spin_end_rad_s']:.1f} rad/s | "
-              f"{'yes' if r['kept'] else 'no'} |")
+              f"{'yes' if r['kept'] else 'no (' + str(r['lost_because']) + ')'} |")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -19,15 +19,13 @@ import argparse
 import dataclasses
 import itertools
 import json
-import math
 import sys
 import time
 
 import numpy as np
 
-from quadftc_sitl.analysis import outcome
-from quadftc_sitl.analysis.fdi_flight import GYRO_RANGE_RAD_S, GYRO_SIGMA_RAD_S, fly_fdi
-from quadftc_sitl.analysis.outcome import Criteria
+from quadftc_sitl.analysis.fdi_flight import GYRO_SIGMA_RAD_S, fly_fdi
+from quadftc_sitl.analysis.motor_loss import judge_motor_loss
 from quadftc_sitl.core.faults import Disturbance, FaultEvent, FaultSchedule
 from quadftc_sitl.scenario import load_scenario, resolve_scenario
 
@@ -36,45 +34,23 @@ DISTURBANCES = {"none": Disturbance(),
                                          amplitude_rad_s2=(1.0, 1.0, 0.5), frequency_hz=1.3)}
 
 
-def criteria(onset: float, after: float) -> Criteria:
-    """The campaign's verdict in analysis/outcome.py's terms: judged over the last 2 s, the
-    thrust axis within 30 deg of vertical (0.5236 rad) and the altitude within 1 m while the
-    supervisor flies the relaxed hover, the attitude within 0.2 rad otherwise; at any time a gyro
-    axis at 2000 deg/s, |roll| or |pitch| past 1 rad in full-attitude flight, or the thrust axis
-    past horizontal, or anything non-finite: lost."""
-    return Criteria(skip_s=onset + after - 2.0, recovery_s=0.0, attitude_error_rad=0.2,
-                    tilt_rad=1.0, degraded_tilt_rad=math.radians(30.0), altitude_band_m=1.0,
-                    gyro_range_rad_s=GYRO_RANGE_RAD_S)
-
-
 def judge(f, scenario, onset, after):
+    """analysis/motor_loss.py's row and verdict (the summary's, in outcome.py's terms: the
+    ``quadftc report`` of a recorded flight judges alike), and the columns of this campaign:
+    the lowest point below the reference, the height at the onset, the largest tilt."""
     truncated = f.steps < scenario.steps
     f = f.flown()
     n = f.steps
-    t = f.t
-    last = t >= onset + after - 2.0
-    phi, th = f.attitude[:, 0], f.attitude[:, 1]
-    tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(th), -1, 1)))
     z_ref = scenario.reference.altitude_m
     k0 = int(round(onset / scenario.dt_s))
     z0 = f.altitude[k0]
-    det = f.first_detection()
-    status, why, _i = outcome.judge(f, criteria(onset, after), [onset], fdi=f, z_ref=z_ref,
-                                    truncated=truncated)
-    row = dict(
-        detect_s=None if det is None else round(det[0] - onset, 4),
-        isolated=None if det is None else det[1],
-        altitude_lost_m=round(float(z0 - f.altitude[k0:n].min()), 3),
-        below_reference_max_m=round(float(z_ref - f.altitude[k0:n].min()), 3),
-        height_at_onset_m=round(float(z0), 3),
-        tilt_max_deg=round(float(tilt[k0:].max()), 1),
-        tilt_max_last2s_deg=round(float(tilt[last].max()), 1) if last.any() else None,
-        alt_err_max_last2s_m=round(float(np.abs(f.altitude[last] - z_ref).max()), 3)
-        if last.any() else None,
-        spin_end_rad_s=round(float(np.linalg.norm(f.rates[-1])), 1),
-        finite=not truncated)
-    row["kept"] = status == "ok"
-    row["reason"] = why
+    phi, th = f.attitude[:, 0], f.attitude[:, 1]
+    tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(th), -1, 1)))
+    row = judge_motor_loss(f, onset, z_ref, complete=not truncated)
+    row.update(below_reference_max_m=round(float(z_ref - f.altitude[k0:n].min()), 3),
+               height_at_onset_m=round(float(z0), 3),
+               tilt_max_deg=round(float(tilt[k0:].max()), 1))
+    row["reason"] = row.pop("lost_because")
     return row
 
 

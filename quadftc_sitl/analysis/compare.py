@@ -385,8 +385,11 @@ def report(scenario, logs: dict, out_dir=None, json_path=None, stream=STDOUT, *,
     if fdi:   # flights with the motor FDI (logrow.FDI_FIELDS): detection, altitude, spin
         out["motor_loss"] = fdi
         if stream is not None:
-            print(f"\nmotor FDI and supervisor (altitude reference {z_ref:g} m; kept: last 2 s"
-                  " tilt <= 30 deg, altitude within 1 m, spin < 2000 deg/s):", file=stream)
+            print(f"\nmotor FDI and supervisor (altitude reference {z_ref:g} m; kept, judged"
+                  " over the last 2 s: the thrust axis within 30 deg and the altitude within 1 m"
+                  " in the relaxed hover, the attitude within 0.2 rad otherwise; at every step"
+                  " no gyro axis at 2000 deg/s, the thrust axis above horizontal, all finite):",
+                  file=stream)
             print(format_rows(fdi), file=stream, flush=True)
     if out_dir is not None and logs:
         out["figures"] = figures(logs, onsets, out_dir, name,

@@ -1,40 +1,56 @@
 """A motor-loss flight judged: detection, isolation, altitude lost, spin, kept (issue 18).
 
-The summary of such a flight from its arrays, however it was flown: in process (``fly_fdi``) and
-over MAVLink from the recorded rows (``logrow.FDI_FIELDS``, ``FlightLog.extra["fdi"]``:
-``quadftc report``, tools/fdi_mavlink.py). Campaigns and tools/spin_campaign.py judge with
-``analysis/outcome.py``'s degraded-mode criteria instead (the same thresholds over the last
-2 s, plus the rules at every step); making this summary's "kept" that verdict is still to do.
+The summary of such a flight from its arrays, however it was flown: in process (``fly_fdi``,
+tools/spin_campaign.py) and over MAVLink from the recorded rows (``logrow.FDI_FIELDS``,
+``FlightLog.extra["fdi"]``: ``quadftc report``, tools/fdi_mavlink.py).
 
-Kept = over the last ``window_s`` of the flight the thrust axis within ``tilt_deg`` of
-vertical, the altitude within ``alt_band_m`` of the reference, the spin rate |ω| under the
-gyro's range (2000 deg/s), everything finite (docs/results.md, "Motor loss").
+Kept is ``analysis/outcome.py``'s verdict (the campaigns' degraded-mode rules) with
+:func:`summary_criteria`: judged over the last ``window_s`` of the flight, the thrust axis
+within 30 deg of vertical and the altitude within 1 m of the reference while the supervisor
+flies the relaxed hover, the attitude within 0.2 rad on every axis otherwise; at every step
+(lost at the first that breaks one) no gyro axis at its 2000 deg/s range, |roll| and |pitch|
+under 1 rad while the full attitude is flown, the thrust axis above horizontal, everything
+finite, and the flight flown to its end (docs/results.md, "Motor loss"). The row's other
+columns describe the flight (the tilt and altitude error over the last ``window_s``, the spin
+at the end) whatever the verdict.
 """
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 
-SPIN_MAX_RAD_S = math.radians(2000.0)
+from .outcome import Criteria, judge
+
 MODES = {0: "nominal", 1: "reallocated", 2: "relaxed hover", 3: "de-spin"}
 
 
-def judge_motor_loss(t, altitude, attitude, rates, declared, onset: float, z_ref: float,
-                     complete: bool = True, window_s: float = 2.0, tilt_deg: float = 30.0,
-                     alt_band_m: float = 1.0) -> dict:
-    """``t`` (n,) s, ``altitude`` (n,) m, ``attitude`` (n, 3) roll/pitch/yaw rad, ``rates``
-    (n, 3) body rad/s, ``declared`` (n,) the FDI's failed motor (0: none); ``complete``: the
-    flight ran its whole length (not cut short by a non-finite state)."""
-    t = np.asarray(t, dtype=float)
-    alt = np.asarray(altitude, dtype=float)
-    att = np.asarray(attitude, dtype=float)
-    declared = np.asarray(declared)
+def summary_criteria(end_s: float, window_s: float = 2.0) -> Criteria:
+    """The summary's criteria in ``analysis/outcome.py``'s terms (see this module): judged from
+    ``end_s - window_s`` on, no recovery windows, the hard rules at every step."""
+    return Criteria(skip_s=end_s - window_s, recovery_s=0.0, attitude_error_rad=0.2,
+                    tilt_rad=1.0, degraded_tilt_rad=math.radians(30.0), altitude_band_m=1.0,
+                    gyro_range_rad_s=math.radians(2000.0))
+
+
+def judge_motor_loss(flight, onset: float, z_ref: float, complete: bool = True,
+                     onsets=None, window_s: float = 2.0) -> dict:
+    """``flight``: an FDI flight's arrays (``fdi_flight.FdiFlight`` cut to its steps, or
+    :func:`judge_log`'s view of a recording): ``t`` (n,) s, ``altitude`` (n,) m, ``attitude``
+    (n, 3) roll/pitch/yaw rad, ``rates`` (n, 3) body rad/s, ``declared`` (n,) the FDI's failed
+    motor (0: none), ``mode`` (n,) the supervisor's, ``error`` (n, 3) the flight controller's
+    attitude error, ``motors`` (n, 4). ``complete``: the flight ran its whole length (not cut
+    short by a non-finite state). ``onsets``: the fault changes (default: ``onset``)."""
+    t = np.asarray(flight.t, dtype=float)
+    alt = np.asarray(flight.altitude, dtype=float)
+    att = np.asarray(flight.attitude, dtype=float)
+    declared = np.asarray(flight.declared)
     i0 = min(int(np.searchsorted(t, onset - 1e-9)), len(t) - 1)
     end = t[-1] + (t[1] - t[0] if len(t) > 1 else 0.0)   # the flight's end: its last step's
     last = t >= end - window_s - 1e-9
     tilt = np.degrees(np.arccos(np.clip(np.cos(att[:, 0]) * np.cos(att[:, 1]), -1, 1)))
-    spin = np.linalg.norm(np.asarray(rates, dtype=float), axis=1)
+    spin = np.linalg.norm(np.asarray(flight.rates, dtype=float), axis=1)
     hit = np.flatnonzero(declared != 0)
     det = None if hit.size == 0 else int(hit[0])
     finite = bool(complete and np.isfinite(att).all() and np.isfinite(alt).all())
@@ -47,9 +63,13 @@ def judge_motor_loss(t, altitude, attitude, rates, declared, onset: float, z_ref
         if last.any() else None,
         spin_end_rad_s=round(float(spin[-1]), 1),
         finite=finite)
-    row["kept"] = bool(finite and last.any() and row["tilt_max_last2s_deg"] <= tilt_deg
-                       and row["alt_err_max_last2s_m"] <= alt_band_m
-                       and spin[last].max() < SPIN_MAX_RAD_S)
+    with np.errstate(invalid="ignore"):
+        status, why, i = judge(flight, summary_criteria(end, window_s),
+                               [onset] if onsets is None else list(onsets), fdi=flight,
+                               z_ref=z_ref, truncated=not complete)
+    row["kept"] = status == "ok"
+    row["lost_because"] = why
+    row["t_loss_s"] = None if i is None else round(float(t[i]), 4)
     return row
 
 
@@ -61,15 +81,18 @@ def failed_motor(losses, onset: float, t) -> int:
     return int(np.argmax(rise)) + 1 if rise.max() > 0 else 0
 
 
-def judge_log(log, z_ref: float) -> dict | None:
+def judge_log(log, z_ref: float, complete: bool = True) -> dict | None:
     """A recorded flight with the FDI (``FlightLog.extra["fdi"]``) judged at its first fault
-    onset; None without FDI fields or without a fault."""
+    onset; None without FDI fields or without a fault. ``complete``: it was flown to the end
+    of its scenario."""
     f = log.extra.get("fdi")
     if f is None or not log.fault_times:
         return None
     onset = float(log.fault_times[0])
-    row = judge_motor_loss(log.t, f["altitude_m"], log.attitude, f["body_rates"],
-                           f["fdi_motor"], onset, z_ref)
+    flight = SimpleNamespace(t=log.t, altitude=f["altitude_m"], attitude=log.attitude,
+                             rates=f["body_rates"], declared=f["fdi_motor"], mode=f["fdi_mode"],
+                             error=log.error, motors=log.motors)
+    row = judge_motor_loss(flight, onset, z_ref, complete=complete, onsets=log.fault_times)
     row.update(onset_s=onset, motor=failed_motor(log.losses, onset, log.t),
                mode_end=MODES.get(int(f["fdi_mode"][-1]), str(f["fdi_mode"][-1])),
                estimate_end=[round(float(x), 2) for x in f["fdi_estimate"][-1]])
@@ -86,7 +109,8 @@ def format_rows(rows: dict) -> str:
         lines.append("| " + " | ".join((
             label, str(r["motor"]), str(r["isolated"] or "-"), d,
             f"{r['altitude_lost_m']:.2f} m", f"{r['spin_end_rad_s']:.1f} rad/s", r["mode_end"],
-            "yes" if r["kept"] else "no")) + " |")
+            "yes" if r["kept"] else f"no ({r['lost_because']}, t = {r['t_loss_s']:g} s)"))
+            + " |")
     return "\n".join(lines)
 
 
