@@ -158,3 +158,16 @@ def test_full_disk_drops_records_says_so_and_the_flight_goes_on(tmp_path):
     stats = json.loads(on_socket[-1][5])
     assert stats["y"] == 1 and "No space left" in stats["record_error"]
     assert tap.counts_by_name() == {"sim/tx": 2000}   # counted all the same
+
+
+def test_a_node_given_a_bad_recording_descriptor_refuses_on_one_line(tmp_path):
+    import subprocess
+    import sys
+    for flag in ("--tap-state-fd", "--record-fd", "--spool-fd"):
+        r = subprocess.run([sys.executable, "-m", "quadftc_sitl.cli", "vehicle", flag, "77",
+                            "--sim", "udpin:127.0.0.1:0", "--gcs", "none", "--cmd", "none"],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.strip().splitlines() == [
+            f"quadftc vehicle: {flag}: Bad file descriptor (a descriptor quadftc run passes "
+            "its nodes)"], r.stderr

@@ -548,7 +548,7 @@ def main(args) -> int:
         return px4_main(args)
     scenario = load_scenario(resolve_scenario(args.scenario))
     fdi = fdi_of(args, scenario.fdi)
-    tap = tap_from_args(args)
+    tap = tap_from_args(args, "quadftc controller")
     node = ControllerNode(scenario, args.law, args.preset, args.sim, tap, quiet=args.quiet,
                           fdi=fdi)
     try:

@@ -530,7 +530,7 @@ def main(args) -> int:
                                          and 1.0 <= args.rate_hz <= 10000.0):
         print("quadftc controller: --rate-hz must be in [1, 10000]", file=sys.stderr)
         return 2
-    tap = tap_from_args(args)
+    tap = tap_from_args(args, "quadftc controller --px4")
     try:
         node = Px4Autopilot(scenario, args.law, args.preset, args.px4, args.state,
                             args.alt_source, args.rate_hz, quiet=args.quiet, tap=tap,

@@ -258,15 +258,26 @@ def add_record_args(p) -> None:
                    help=hide)   # count frames, do not record them
 
 
-def tap_from_args(args) -> Tap:
-    """The node's :class:`Tap` from :func:`add_record_args`'s flags."""
+def tap_from_args(args, prog: str = "quadftc") -> Tap:
+    """The node's :class:`Tap` from :func:`add_record_args`'s flags. A descriptor that is not
+    open (or not what its flag says) ends the process with one line and exit code 2."""
     fd, spool = getattr(args, "record_fd", None), getattr(args, "spool_fd", None)
     state_fd = getattr(args, "tap_state_fd", None)
-    state = shared_tap_state(state_fd) if state_fd is not None and state_fd >= 0 else None
-    sock = None
-    if fd is not None and fd >= 0:
-        sock = socket.socket(fileno=fd)
-        sock.setblocking(True)
+    flag = "--tap-state-fd"
+    try:
+        state = shared_tap_state(state_fd) if state_fd is not None and state_fd >= 0 else None
+        sock = None
+        if fd is not None and fd >= 0:
+            flag = "--record-fd"
+            sock = socket.socket(fileno=fd)
+            sock.setblocking(True)
+        if spool is not None and spool >= 0:
+            flag = "--spool-fd"
+            os.fstat(spool)
+    except (OSError, ValueError) as e:
+        print(f"{prog}: {flag}: {getattr(e, 'strerror', None) or e} (a descriptor quadftc run "
+              "passes its nodes)", file=sys.stderr)
+        raise SystemExit(2) from None
     if sock is None and state is None:
         return Tap(None)
     return Tap(sock, frames=getattr(args, "record_frames", True),

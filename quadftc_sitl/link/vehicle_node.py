@@ -625,7 +625,7 @@ def main(args, live=None) -> int:
     if not (math.isfinite(args.speed) and 0.01 <= args.speed <= 1000):
         print("quadftc vehicle: --speed must be in [0.01, 1000]", file=sys.stderr)
         return 2
-    tap = tap_from_args(args)
+    tap = tap_from_args(args, "quadftc vehicle")
     if args.live is not None and live is None:
         print("quadftc vehicle: --live is served by 'quadftc vehicle' (quadftc_sitl.app.vehicle)",
               file=sys.stderr)
