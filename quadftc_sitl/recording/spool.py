@@ -450,17 +450,17 @@ def derive(directory, rec, parallel: bool | None = None, argv=None) -> dict:
     and the spool is large); the same file either way (``tests/test_recording_spool.py``).
     ``argv``: the precoder's command (tests)."""
     d = Deriver(directory, rec)
-    d.read()
     if parallel is None:
         parallel = _cores() >= 2 and sum(
             f.stat().st_size for f in Path(directory).glob("*.rec")) >= PARALLEL_MIN_BYTES
     pre = None
-    if parallel:
+    if parallel:   # started first: its start and its read of the files overlap this one's
         try:
             pre = Precoded(directory, argv)
         except OSError:
             pre = None
     try:
+        d.read()
         d.emit(pre)
     finally:
         if pre is not None:
