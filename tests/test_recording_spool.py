@@ -242,6 +242,48 @@ def test_sigkill_loses_at_most_a_second_and_recover_decodes(tmp_path):
     assert {"quadftc.run", "quadftc.recovery"} <= names
 
 
+@pytest.mark.slow   # a real run whose controller is killed mid-flight
+def test_a_child_killed_mid_flight_is_named_and_the_file_keeps_its_records(tmp_path):
+    """The children write their own spool files: a controller SIGKILLed while flying loses at
+    most its last block (64 KiB or 20 ms), the run says which process died and when, and the
+    file is finished (indexed, decoded channels) with the flight up to there."""
+    import os
+    path = write_scenario(tmp_path, duration=60.0, fault_t=0.5)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(path), "--law",
+                          LAW, "--gcs", "none", "--no-report", "--out", str(out)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    sim, lines = 0.0, []
+    end = time.monotonic() + 120
+    while time.monotonic() < end and sim < 2.0:
+        line = p.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = re.search(r"sim\s+([0-9.]+) /", line)
+        if m:
+            sim = float(m.group(1))
+    assert sim >= 2.0, "".join(lines[-20:])
+    kids = open(f"/proc/{p.pid}/task/{p.pid}/children").read().split()
+    ctl = [k for k in kids if b"controller" in open(f"/proc/{k}/cmdline", "rb").read()]
+    assert len(ctl) == 1, kids
+    os.kill(int(ctl[0]), signal.SIGKILL)
+    rest = p.stderr.read()
+    assert p.wait(timeout=120) == 1, rest
+    m = re.search(r"quadftc run: error: the controller process was killed \(SIGKILL\) at "
+                  r"t = ([0-9.]+) s; (\S+) holds the flight up to there", rest)
+    assert m, rest
+    t_kill, mcap = float(m.group(1)), out / "robust" / f"{LAW}.mcap"
+    assert m.group(2) == str(mcap) and not spool_dir(mcap).exists()
+    assert check(mcap).complete
+    a, _ = channels(mcap)
+    rows = a["/controller/internals"]
+    states = a["/sim/tx/HIL_STATE_QUATERNION"]
+    assert t_kill - 1.0 <= rows[-1][0] * 1e-9 <= t_kill + 1e-9, (rows[-1][0], t_kill)
+    assert abs(states[-1][0] * 1e-9 - t_kill) <= 1.0
+    assert len(rows) >= 1000 * (t_kill - 1.0)
+
+
 def _derive_to(spool, out, sc, **kw):
     rec = FlightRecorder(out, motors=motors_of(sc.vehicle))
     try:

@@ -521,12 +521,34 @@ class Flight:
             rec.add_metadata("quadftc.link.options", lo.summary())   # never the key
             driver.wait_heartbeat()
             self._mark("heartbeat")
-            self.result = self._drive(driver)
+            try:
+                self.result = self._drive(driver)
+            except DriverError:
+                died = self._died()
+                if died is None or INTERRUPTED.is_set():
+                    raise
+                # the file is finished below all the same: say who stopped the flight, when
+                raise DriverError(f"{died} at t = {self.sink.sim_ns * 1e-9:.3f} s; {path} "
+                                  "holds the flight up to there") from None
             self._mark("flown")
         finally:
             self._stop(driver)
             self._finish_record(rec)
         return path
+
+    def _died(self) -> str | None:
+        """Which child ended while flying, and how (None: both alive)."""
+        for name, p in self.procs.items():
+            rc = p.poll()
+            if rc is not None:
+                if rc < 0:
+                    try:
+                        how = signal.Signals(-rc).name
+                    except ValueError:
+                        how = f"signal {-rc}"
+                    return f"the {name} process was killed ({how})"
+                return f"the {name} process exited with code {rc}"
+        return None
 
     def _mark(self, what: str) -> None:
         self.timing[what] = round(time.monotonic() - self.t0, 4)
