@@ -948,9 +948,12 @@ def foxglove_figures(res: dict, stages: list, scenario: Path, work: Path, steps:
         t0 = time.perf_counter()
         print(f"[bench] A/B {key} ...", file=sys.stderr, flush=True)
         best = {"before": None, "now": None}
+        # the live client subscribes to each channel as the server advertises it: a flight
+        # over in a few ms (--quick's 400 steps) can end before it has (the test then saw none)
+        n = max(steps, 3000) if key == "live" else steps
         for _ in range(pairs):
             for side, kw in (("before", off), ("now", on)):
-                r = lockstep(scenario, work, "vehicle", steps, **kw)
+                r = lockstep(scenario, work, "vehicle", n, **kw)
                 if best[side] is None or r["steps_per_s"] > best[side]["steps_per_s"]:
                     best[side] = r
         res[f"ab_{key}"] = best
@@ -1132,11 +1135,16 @@ def run_figures(work: Path, rounds: int, quick: bool, today: str | None,
         add("raw_udp_spin", raw_udp_round_trip(0.3 if quick else 2.0, spin=True)
             ["round_trips_per_s"])
         for name, src in sources.items():
+            pair = {}
             for rec in ("vehicle", "off"):
                 x = again(lockstep, SCENARIO, work, rec, loop_steps, source=src)
                 add(f"{name}:loop_{rec}", x["steps_per_s"])
+                pair[rec] = x["steps_per_s"]
                 if rec == "vehicle":
                     add(f"{name}:recorder_us_per_step", _recorder_us_per_step(x))
+            # the two flights of a round fly seconds apart: their ratio is freer of the VM's
+            # drift over the bench's minutes than the ratio of the two medians
+            add(f"{name}:recording_cost_paired", 1.0 - pair["vehicle"] / pair["off"])
             x = again(lockstep, px4, work, "vehicle", loop_steps, source=src, px4="truth")
             add(f"{name}:px4_250hz_loop", x["steps_per_s"])
             add(f"{name}:run_1000_steps_s", again(whole_run,
@@ -1221,8 +1229,12 @@ def run_table(res: dict) -> str:
             continue
         rec, off = f[f"{name}:loop_vehicle"]["median"], f[f"{name}:loop_off"]["median"]
         run_s = f[f"{name}:run_flight_s"]["median"]
+        pc = f.get(f"{name}:recording_cost_paired")
+        paired = "" if pc is None else (
+            f" (paired by round: {100 * pc['median']:.1f} % [{100 * pc['min']:.1f}.."
+            f"{100 * pc['max']:.1f}])")
         lines.append(f"  {name}: loop x{rec / 1000:.1f} real time recorded, x{off / 1000:.1f} "
-                     f"unrecorded, recording costs {100 * (1 - rec / off):.1f} %, loop/raw rt "
+                     f"unrecorded, recording costs {100 * (1 - rec / off):.1f} %{paired}, loop/raw rt "
                      f"{rec / raw:.3f}; PX4 250 Hz x{f[f'{name}:px4_250hz_loop']['median'] / 1000:.1f}; "
                      f"whole run x{dur / run_s:.2f} real time")
     if res.get("retries"):
