@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from _sitl import metadata, read_topics
-from quadftc_sitl.app.run import run_flights
+from quadftc_sitl.app.run import Flight, run_flights
 from quadftc_sitl.cliargs import UsageError, fdi_of
 from quadftc_sitl.logrow import FDI_KEYS
 from quadftc_sitl.recording.flightlog import load_flight
@@ -55,6 +55,21 @@ def px4_flight(tmp_path_factory):
     r = run_flights("motor_loss_hover", ["nn_anftsmc"], "paper", out=str(d), gcs="none",
                     steps=STEPS, quiet=True, progress=False, report=False, px4="estimate",
                     fdi="supervise")
+    return r["results"]["nn_anftsmc"]["mcap"]
+
+
+@pytest.fixture(scope="module")
+def px4_fused_flight(tmp_path_factory):
+    """--px4 with the autopilot's climb rate fused from the accelerometer and the GPS."""
+    d = tmp_path_factory.mktemp("fdipx4fused")
+    before = Flight.controller_args
+    Flight.controller_args = ("--climb-source", "fused")
+    try:
+        r = run_flights("motor_loss_hover", ["nn_anftsmc"], "paper", out=str(d), gcs="none",
+                        steps=STEPS, quiet=True, progress=False, report=False, px4="estimate",
+                        fdi="supervise")
+    finally:
+        Flight.controller_args = before
     return r["results"]["nn_anftsmc"]["mcap"]
 
 
@@ -132,6 +147,21 @@ def test_run_px4_flies_the_fdi_on_what_the_autopilot_sees(px4_flight):
     texts = _link_texts(px4_flight)
     assert any(x.startswith("FDI: motor 1 failed") for x in texts), texts
     assert not any(x.startswith(f"FDI: motor {m} failed") for m in (2, 3, 4) for x in texts)
+
+
+@pytest.mark.slow
+def test_px4_fused_climb_rate_detects_the_loss_as_fast_as_the_truth(px4_fused_flight,
+                                                                     px4_flight):
+    """The GPS climb rate at 10 Hz holds the FDI's vertical residual until the next fix
+    (~0.11 s); fused with the accelerometer it is as fresh as the IMU: the detection within
+    50 ms, as on the truth (25 ms), and earlier than on the GPS alone."""
+    fused = _check_fdi_rows(px4_fused_flight, 0.05)
+    gps = _check_fdi_rows(px4_flight, 0.2)
+
+    def delay(log):
+        f = log.extra["fdi"]
+        return log.t[np.flatnonzero(f["fdi_motor"] != 0)[0]] - 2.0
+    assert delay(fused) < delay(gps) - 0.03, (delay(fused), delay(gps))
 
 
 def test_fdi_flag_overrides_the_scenario():

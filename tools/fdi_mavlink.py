@@ -14,6 +14,8 @@ FDI fields), the in-process ones from ``fly_fdi``'s arrays, by the same
 (0.0003 rad/s/√Hz at 1 kHz) and without (the UDP link carries the truth state, no noise).
 ``--px4-alt-source SRC``: only the ``--px4`` flights, the autopilot's altitude and climb rate
 from SRC (its ``--alt-source``; default auto: the barometer's altitude, the GPS's climb rate).
+``--px4-climb-source fused``: only the ``--px4`` flights, the climb rate from the accelerometer
+corrected at each GPS fix (its ``--climb-source``).
 """
 from __future__ import annotations
 
@@ -56,11 +58,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="where the MCAPs go (default: a temporary dir)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--px4-alt-source", default=None, choices=("baro", "gps", "truth"))
+    ap.add_argument("--px4-climb-source", default=None, choices=("fused",))
     a = ap.parse_args(argv)
     ways = (("udp", None), ("px4", "estimate"))
-    if a.px4_alt_source:
-        Flight.controller_args = ("--alt-source", a.px4_alt_source)
-        ways = ((f"px4, --alt-source {a.px4_alt_source}", "estimate"),)
+    only_px4 = a.px4_alt_source or a.px4_climb_source
+    if only_px4:
+        flags = (("--alt-source", a.px4_alt_source), ("--climb-source", a.px4_climb_source))
+        Flight.controller_args = tuple(x for f, v in flags if v for x in (f, v))
+        ways = (("px4, " + " ".join(Flight.controller_args), "estimate"),)
     rows = []
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
@@ -79,7 +84,7 @@ def main(argv=None) -> int:
                                  mcap=r["results"][LAW]["mcap"], **row))   # row: its motor
                 print(json.dumps(rows[-1]), flush=True)
             for how, noise in (("in process, gyro noise", GYRO_SIGMA_RAD_S),
-                               ("in process, no noise", 0.0)) if not a.px4_alt_source else ():
+                               ("in process, no noise", 0.0)) if not only_px4 else ():
                 t0 = time.time()
                 f = fly_fdi(sc, LAW, PRESET, gyro_noise_rad_s=noise, seed=motor, supervise=True)
                 row = judge_motor_loss(f.flown(), onset, z_ref, complete=f.steps == sc.steps,

@@ -99,6 +99,68 @@ def update_into(s, gyro, acc, mag, has_mag, a_ned, dt, tau_s, declination):
     s[F_ROLL], s[F_PITCH], s[F_YAW] = roll, pitch, wrap(yaw)
 
 
+# -- the climb rate: the accelerometer, corrected by the GPS velocity -------------------------------
+# What PX4's EKF2 does for its vertical velocity, in its simplest form: integrate the
+# accelerometer's specific force along the vertical (rotated by the attitude just estimated)
+# at the sensor rate, and pull the integral toward the GPS climb rate at each fix (a first-order
+# complementary filter, time constant tau_s). The FDI's vertical residual needs a climb rate as
+# fresh as its thrust command; the GPS alone gives one 10 times a second, held between fixes.
+V_CLIMB, V_STARTED = 0, 1
+N_CLIMB = 2
+
+
+@njit
+def climb_into(v, acc, roll, pitch, gravity, dt, measured, gain):
+    """One frame on the climb state ``v`` in place: ``acc`` the specific force (FRD, m/s²),
+    ``roll``/``pitch`` (NED/FRD, rad) the attitude estimate; ``measured`` a climb rate (m/s,
+    up) that came with this frame, weighed ``gain`` (0: none came; the shell gives the time
+    since the last one over tau_s). Until the first measurement the climb rate is 0 (at rest);
+    the first one sets it outright."""
+    if gain > 0.0 and v[V_STARTED] == 0.0:
+        v[V_CLIMB] = measured
+        v[V_STARTED] = 1.0
+        return
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    f_down = -sp * acc[0] + sr * cp * acc[1] + cr * cp * acc[2]   # (R_nb f)_down
+    climb = v[V_CLIMB] - (f_down + gravity) * dt                    # a_down = f_down + g
+    if gain > 0.0:
+        climb += min(1.0, gain) * (measured - climb)
+    v[V_CLIMB] = climb
+
+
+class ClimbFilter:
+    """The climb rate of one flight (:func:`climb_into`) on its state array, the compiled entry
+    found once (the PX4-style autopilot calls it every sensor frame)."""
+
+    def __init__(self, tau_s: float = 0.5):
+        self.tau_s = float(tau_s)
+        self.v = np.zeros(N_CLIMB)
+        self._acc = np.zeros(3)
+        self._t_fix: float | None = None
+        self._step = entry(climb_into, self.v, self._acc, 0.0, 0.0, 9.81, 0.001, 0.0, 0.0,
+                           key=ClimbFilter)
+
+    def update(self, acc, roll: float, pitch: float, gravity: float, dt: float,
+               fix=None) -> float:
+        """One frame; ``fix``: (t_s, climb m/s up) of a GPS fix that came since the last frame,
+        or None. Returns the climb rate."""
+        gain, measured = 0.0, 0.0
+        if fix is not None:
+            t, measured = fix
+            gain = 1.0 if self._t_fix is None else min(1.0, (t - self._t_fix) / self.tau_s)
+            gain = max(gain, 1e-9)   # a fix at the same time still counts as one
+            self._t_fix = t
+        self._acc[:] = acc
+        self._step(self.v, self._acc, float(roll), float(pitch), float(gravity), float(dt),
+                   float(measured), float(gain))
+        return float(self.v[V_CLIMB])
+
+    @property
+    def started(self) -> bool:
+        return self.v[V_STARTED] != 0.0
+
+
 # -- the Python shell ---------------------------------------------------------------------------
 
 def _wrap(a: float) -> float:

@@ -530,6 +530,10 @@ def register(sub) -> None:
                    help="--px4: altitude from the best source the simulator sends (auto, "
                         "default: barometer, GPS, ground truth; with --state truth the ground "
                         "truth first), or only from the one named")
+    p.add_argument("--climb-source", default="auto", choices=("auto", "fused"),
+                   help="--px4: the climb rate from the altitude source (auto, default: the GPS "
+                        "velocity at its rate, held between fixes) or fused: the accelerometer "
+                        "at the sensor rate, corrected at each GPS fix (as PX4's estimator)")
     p.add_argument("--rate-hz", type=float, default=None,
                    help="--px4: the simulator's sensor rate = the law's rate (default: the "
                         "vehicle file's [sensors] imu_rate_hz)")

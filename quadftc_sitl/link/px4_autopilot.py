@@ -36,7 +36,12 @@ arms, kept for the flight: ``estimate`` barometer, then GPS, then ground truth; 
 ground truth, then barometer, then GPS; or the one named. Each is taken relative to its first
 sample plus the scenario's start altitude (a foreign simulator's home is its own). Climb rate:
 GPS ``vd`` / ground truth ``vz`` (in the same order of preference), else the barometer's
-altitude differentiated and low-passed (``CLIMB_TAU_S``).
+altitude differentiated and low-passed (``CLIMB_TAU_S``). ``--climb-source fused``: the
+accelerometer's vertical specific force integrated at the sensor rate and pulled toward the
+GPS climb rate at each fix (``controllers.estimator.ClimbFilter``, τ 0.5 s: PX4's EKF2 fuses
+the IMU into its velocity the same way, in full), so the climb rate the altitude hold and the
+FDI see is as fresh as the IMU, not held 0.1 s between GPS fixes; until the first fix the
+climb rate of ``auto``.
 
 Arming (preflight): the autopilot arms at the first frame that has a gyro, an attitude source
 (accelerometer and gyro; ``truth``: ground truth) and an altitude source. Until then it says
@@ -98,6 +103,8 @@ ABS_PRESSURE, PRESSURE_ALT = 1 << 9, 1 << 11     # HIL_SENSOR_UPDATED_FLAGS
 GPS_FIX_3D = 3
 CLIMB_TAU_S = 0.1   # low-pass of the barometer's differentiated altitude (no GPS, no truth)
 ALT_SOURCES = ("auto", "baro", "gps", "truth")
+CLIMB_SOURCES = ("auto", "fused")   # auto: the altitude source's; fused: IMU + GPS (above)
+CLIMB_FUSE_TAU_S = 0.5
 # --alt-source auto: altitude, and climb rate, sources in order of preference per --state
 ALT_ORDER = {"estimate": ("baro", "gps", "truth"), "truth": ("truth", "baro", "gps")}
 CLIMB_ORDER = {"estimate": ("gps", "baro", "truth"), "truth": ("truth", "gps", "baro")}
@@ -110,7 +117,7 @@ class Px4Autopilot(NodeBase):
     def __init__(self, scenario, law: str, preset: str, url: str, state: str = "estimate",
                  alt_source: str = "auto", rate_hz: float | None = None, tau_s: float = 5.0,
                  quiet: bool = False, tap: Tap | None = None, record_internals: bool = True,
-                 fdi: str = "off"):
+                 fdi: str = "off", climb_source: str = "auto"):
         kind, self.host, self.port = parse_url(url)
         if kind != "tcp":
             raise ValueError(f"--px4 wants tcp:HOST:PORT (the autopilot connects), got {url!r}")
@@ -135,6 +142,12 @@ class Px4Autopilot(NodeBase):
         if alt_source not in ALT_SOURCES:
             raise ValueError(f"--alt-source must be one of {', '.join(ALT_SOURCES)}")
         self.state_source, self.alt_source, self.tau_s = state, alt_source, tau_s
+        if climb_source not in CLIMB_SOURCES:
+            raise ValueError(f"--climb-source must be one of {', '.join(CLIMB_SOURCES)}")
+        self.climb_source = climb_source
+        self.climb_filter = est.ClimbFilter(CLIMB_FUSE_TAU_S) if climb_source == "fused" \
+            else None
+        self.gps_fix = None          # (t_s, climb m/s up) of a fix not yet fused
         self.quiet = quiet
         self.tap = tap if tap is not None else Tap(None)
         # a row per answered frame when recording (the truth asked every frame for it)
@@ -240,6 +253,7 @@ class Px4Autopilot(NodeBase):
             self.a_ned = tuple((a - b) / (t - self.gps_t) for a, b in zip(v, self.gps_vel))
         self.gps_vel, self.gps_t = v, t
         self.climb_of["gps"] = -v[2]
+        self.gps_fix = (t, -v[2])
         self._alt_sample("gps", m.alt / 1000.0)
 
     def on_truth(self, m) -> None:
@@ -294,6 +308,13 @@ class Px4Autopilot(NodeBase):
             if self.fc.const.body_rates else gyro
         self.frame_est = self.filter.update(prop, acc, mag, self.a_ned, self.dt, self.tau_s,
                                             self.declination)
+        cf = self.climb_filter
+        if cf is not None:
+            f = self.frame_est
+            c = cf.update(acc, f.roll, f.pitch, self.vehicle.gravity_m_s2, self.dt, self.gps_fix)
+            self.gps_fix = None
+            if cf.started:
+                self.climb_of["fused"] = c
 
     # -- arming ---------------------------------------------------------------------------
     def altitude_choices(self) -> tuple[str, ...]:
@@ -344,6 +365,8 @@ class Px4Autopilot(NodeBase):
     def climb(self) -> float:
         order = CLIMB_ORDER[self.state_source] if self.alt_source == "auto" else \
             (self.alt_from,)
+        if self.climb_filter is not None:
+            order = ("fused", *order)
         return next((self.climb_of[s] for s in order if s in self.climb_of), 0.0)
 
     def observation(self, m) -> Observation:
@@ -534,7 +557,8 @@ def main(args) -> int:
     try:
         node = Px4Autopilot(scenario, args.law, args.preset, args.px4, args.state,
                             args.alt_source, args.rate_hz, quiet=args.quiet, tap=tap,
-                            record_internals=args.record_internals, fdi=fdi)
+                            record_internals=args.record_internals, fdi=fdi,
+                            climb_source=args.climb_source)
     except ValueError as e:
         print(f"quadftc controller: {e}", file=sys.stderr)
         return 2
