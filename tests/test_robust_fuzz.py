@@ -131,6 +131,12 @@ class HeldFlight(Flight):
             # the processes have read every datagram (the kernel's queues are empty), then one
             # command answered: the vehicle has handled what it read before it
             self.fuzzer.kernel_drops = wait_read(self.fuzzer.ports.values(), pump=lambda: d.pump(0.02))
+            # the counters go out at 1 Hz of wall time (NAMED_VALUE_INT): held past one more
+            # publication after the last datagram was read, however fast the flight flies (a
+            # whole flight can now take less than a second)
+            end = time.monotonic() + 1.2
+            while time.monotonic() < end:
+                d.pump(0.05)
             return inject(ev)
         d.inject = held_inject
         return super()._drive(d)
