@@ -199,18 +199,17 @@ def test_children_write_their_spools_and_the_driver_stamps_with_the_vehicles_tim
     assert times == sorted(times) and times[-1] == 1_000_000_000
 
 
-@pytest.mark.slow   # a real run killed mid-flight; the spool's equality tests above stay everyday
-def test_sigkill_loses_at_most_a_second_and_recover_decodes(tmp_path):
+def _run_until_flying(tmp_path, past_s: float = 2.0):
+    """A 60 s ``quadftc run`` as a process, returned once its progress line has passed
+    ``past_s`` of flight: (process, its --out directory)."""
     path = write_scenario(tmp_path, duration=60.0, fault_t=0.5)
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(path), "--law",
                           LAW, "--gcs", "none", "--no-report", "--out", str(out)],
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    mcap = out / "robust" / f"{LAW}.mcap"
-    sim = 0.0
+    sim, lines = 0.0, []
     end = time.monotonic() + 120
-    lines = []
-    while time.monotonic() < end and sim < 2.0:
+    while time.monotonic() < end and sim < past_s:
         line = p.stderr.readline()
         if not line:
             break
@@ -218,7 +217,14 @@ def test_sigkill_loses_at_most_a_second_and_recover_decodes(tmp_path):
         m = re.search(r"sim\s+([0-9.]+) /", line)
         if m:
             sim = float(m.group(1))
-    assert sim >= 2.0, "".join(lines[-20:])
+    assert sim >= past_s, "".join(lines[-20:])
+    return p, out
+
+
+@pytest.mark.slow   # a real run killed mid-flight; the spool's equality tests above stay everyday
+def test_sigkill_loses_at_most_a_second_and_recover_decodes(tmp_path):
+    p, out = _run_until_flying(tmp_path)
+    mcap = out / "robust" / f"{LAW}.mcap"
     p.send_signal(signal.SIGKILL)
     p.wait()
     rest = p.stderr.read()   # EOF once both children (SIGTERM by PR_SET_PDEATHSIG) are gone
@@ -248,22 +254,7 @@ def test_a_child_killed_mid_flight_is_named_and_the_file_keeps_its_records(tmp_p
     most its last block (64 KiB or 20 ms), the run says which process died and when, and the
     file is finished (indexed, decoded channels) with the flight up to there."""
     import os
-    path = write_scenario(tmp_path, duration=60.0, fault_t=0.5)
-    out = tmp_path / "out"
-    p = subprocess.Popen([sys.executable, "-m", "quadftc_sitl.cli", "run", str(path), "--law",
-                          LAW, "--gcs", "none", "--no-report", "--out", str(out)],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    sim, lines = 0.0, []
-    end = time.monotonic() + 120
-    while time.monotonic() < end and sim < 2.0:
-        line = p.stderr.readline()
-        if not line:
-            break
-        lines.append(line)
-        m = re.search(r"sim\s+([0-9.]+) /", line)
-        if m:
-            sim = float(m.group(1))
-    assert sim >= 2.0, "".join(lines[-20:])
+    p, out = _run_until_flying(tmp_path)
     kids = open(f"/proc/{p.pid}/task/{p.pid}/children").read().split()
     ctl = [k for k in kids if b"controller" in open(f"/proc/{k}/cmdline", "rb").read()]
     assert len(ctl) == 1, kids
