@@ -13,7 +13,7 @@ import numpy as np
 
 from quadftc_sitl.core import wire
 from quadftc_sitl.link.transport import (FLUSH_BYTES, K_FRAME, K_HELLO, K_JSON, K_ROW, K_STATS,
-                                         LINK_ID, RX, TAP_SIM_WORD, TAP_STATE_WORDS, TX, Tap,
+                                         LINK_ID, RX, TAP_STATE_WORDS, TX, Tap,
                                          shared_tap_state)
 from quadftc_sitl.recording.spool import read_records
 
@@ -133,7 +133,7 @@ def test_shared_state_shows_the_latest_frame_time_to_a_reader(tmp_path):
         view = mmap.mmap(f.fileno(), 8 * TAP_STATE_WORDS)   # the run driver's side
 
         def sim_ns():
-            return struct.unpack_from("<q", view, 8 * TAP_SIM_WORD)[0]
+            return struct.unpack_from("<q", view, 8 * wire.T_SIM)[0]
         tap = Tap(None, state=st)   # unrecorded (--record off): progress still moves
         assert sim_ns() == 0
         tap.frame(LINK_ID["sim"], TX, 5_000_000, b"abc")

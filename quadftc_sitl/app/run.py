@@ -39,7 +39,8 @@ from pathlib import Path
 
 from ..link.driver import DriverError, GroundScript, RESULT_NAMES
 from ..link.options import LinkOptions, OptionError, add_run_link_args, child_args
-from ..link.transport import (DIRS, K_FRAME, K_HELLO, K_STATS, LINKS, REC_HEADER, TAP_SIM_WORD,
+from ..core.tap_layout import T_SIM
+from ..link.transport import (DIRS, K_FRAME, K_HELLO, K_STATS, LINKS, REC_HEADER,
                               TAP_STATE_WORDS, bind_for_child)
 
 # What goes into the MCAP (every frame is counted either way; the counts are in the
@@ -108,7 +109,7 @@ class RecorderSink:
     def sim_ns(self) -> int:
         """The vehicle's latest sim time (its last frame's), as its tap state says."""
         st = self.vehicle_state
-        return struct.unpack_from("<q", st, 8 * TAP_SIM_WORD)[0] if st is not None else 0
+        return struct.unpack_from("<q", st, 8 * T_SIM)[0] if st is not None else 0
 
     def frame(self, link: int, direction: int, data: bytes, sim_ns: int,
               wall_ns: int | None = None) -> None:

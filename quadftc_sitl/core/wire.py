@@ -33,6 +33,7 @@ from .frames import (HOME_ALT_M, HOME_LAT_DEG, HOME_LON_DEG, _DEG_PER_M_EAST,  #
                      _DEG_PER_M_NORTH, _EARTH_R_M)
 from .frames import quaternion_to_euler_ as _quaternion_to_euler_python
 from .jit import Fast, njit
+from .tap_layout import T_COUNTS, T_OVERFLOW, T_POS, T_SIM  # noqa: F401
 
 
 class HilState(NamedTuple):
@@ -636,12 +637,9 @@ def frame_time_is(h, time_usec):
 
 # -- the recording stream: records appended to a preallocated block ---------------------------
 # A record is link.transport.REC_HEADER ('<BBBxqqI': kind, link, direction, pad, sim_ns,
-# wall_ns, payload length) then the payload. ``tap`` is the writer's int64 state: the block's
-# fill at T_POS, the latest sim time of a frame seen at T_SIM (the run driver reads the
-# vehicle's, in memory it shares, for its progress and its own records' times), then a frame
-# counter per (link, direction) from T_COUNTS.
+# wall_ns, payload length) then the payload. ``tap`` is the writer's int64 state
+# (core/tap_layout.py: the fill, the overflow count, the latest frame's sim time, the counts).
 REC_HEADER_LEN = 24
-T_POS, T_OVERFLOW, T_SIM, T_COUNTS = 0, 1, 2, 3
 
 
 @njit

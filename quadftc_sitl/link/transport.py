@@ -27,6 +27,8 @@ import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from ..core.tap_layout import tap_state_words
+
 # numpy, the compiled core's frames and the record writer: loaded with the first Tap or Endpoint
 # (:func:`_load`), so that a reader of connection strings (``quadftc replay``) loads no numba
 np = wire = None
@@ -80,9 +82,7 @@ def _tap_state() -> np.ndarray:
     return np.zeros(TAP_STATE_WORDS, np.int64)
 
 
-# core.wire's layout (T_POS, T_OVERFLOW, T_SIM, the counts), for readers that load no numba
-TAP_SIM_WORD = 2
-TAP_STATE_WORDS = 3 + 2 * len(LINKS)
+TAP_STATE_WORDS = tap_state_words(len(LINKS))   # core/tap_layout.py (no numba: the driver's)
 
 
 def shared_tap_state(fd: int):
@@ -90,8 +90,6 @@ def shared_tap_state(fd: int):
     vehicle's sim time out of it: no record has to reach the driver for that)."""
     import mmap
     _load()
-    if (TAP_SIM_WORD, TAP_STATE_WORDS) != (wire.T_SIM, wire.T_COUNTS + 2 * len(LINKS)):
-        raise AssertionError("the tap state's layout is out of step with core.wire")
     size = 8 * TAP_STATE_WORDS
     if os.fstat(fd).st_size < size:
         os.ftruncate(fd, size)
