@@ -149,7 +149,6 @@ class ClimbFilter:
         if fix is not None:
             t, measured = fix
             gain = 1.0 if self._t_fix is None else min(1.0, (t - self._t_fix) / self.tau_s)
-            gain = max(gain, 1e-9)   # a fix at the same time still counts as one
             self._t_fix = t
         self._acc[:] = acc
         self._step(self.v, self._acc, float(roll), float(pitch), float(gravity), float(dt),
