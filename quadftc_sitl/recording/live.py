@@ -18,6 +18,7 @@ how many, so that loss is bounded but not counted here.
 from __future__ import annotations
 
 import sys
+import time
 from time import monotonic as _monotonic
 
 __all__ = ["BACKLOG", "DEFAULT_ADDRESS", "LiveServer", "parse_address"]
@@ -28,6 +29,7 @@ BACKLOG = 1024
 # 100-200 Hz on the screen; every message costs the server, the socket and the client
 RATE_HZ = 20.0
 BATCH_S = 0.05   # wall time between bursts to the SDK (20 screen updates a second)
+CLOSE_GRACE_S = 0.2   # for the SDK's sender to write the last burst before the server stops
 # rare and each one matters: never thinned
 _UNTHINNED = ("/vehicle/scene", "/log", "/vehicle/faults")
 _TF = "/tf"
@@ -157,8 +159,13 @@ class LiveServer:
                 "subscriptions": self.subscriptions}
 
     def close(self) -> None:
+        """The last burst handed to the SDK, then the server stopped. ``stop`` drops what the
+        SDK's sender has not written yet (a client lost the last of a /tf pair 2 times in 4):
+        the server waits ``CLOSE_GRACE_S`` between the two."""
         try:
             self.flush()
+            if self.channels:
+                time.sleep(CLOSE_GRACE_S)
             self.server.stop()
         except Exception:
             pass
